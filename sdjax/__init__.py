@@ -1,0 +1,7 @@
+"""sdjax: semantics-driven unsupervised monocular depth and ego-motion, in JAX.
+
+A functional reimplementation of Wei, Feng and Zhou, *Semantics-Driven Unsupervised
+Learning for Monocular Depth and Ego-Motion Estimation*.
+"""
+
+__version__ = "0.1.0"
