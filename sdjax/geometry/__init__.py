@@ -12,6 +12,7 @@ from sdjax.geometry.camera import (
     pixel_grid,
     project,
     scale_intrinsics,
+    unproject,
 )
 from sdjax.geometry.reproject import reproject
 from sdjax.geometry.se3 import (
@@ -43,4 +44,5 @@ __all__ = [
     "so3_exp",
     "so3_log",
     "transform_points",
+    "unproject",
 ]

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 from sdjax._checks import Contract
 
-__all__ = ["backproject", "intrinsics", "pixel_grid", "project", "scale_intrinsics"]
+__all__ = ["backproject", "intrinsics", "pixel_grid", "project", "scale_intrinsics", "unproject"]
 
 #: Default smallest camera depth (metres) that ``project`` divides by. Points closer than
 #: this, or behind the camera, are projected as if at this depth (finite, gradient-safe)
@@ -66,11 +66,39 @@ def backproject(depth, K):
     c = Contract("backproject")
     depth = c.floating("depth", depth, "h w")
     K = c.floating("K", K, "3 3", like=depth)
-    h, w = depth.shape
-    grid = pixel_grid(h, w, dtype=depth.dtype)
-    pix = jnp.concatenate([grid, jnp.ones((h, w, 1), depth.dtype)], axis=-1)
-    rays = pix @ jnp.linalg.inv(K).T
-    return rays * depth[..., None]
+    return _unproject(pixel_grid(*depth.shape, dtype=depth.dtype), depth, K)
+
+
+def _unproject(uv, z, K):
+    pix = jnp.concatenate([uv, jnp.ones_like(uv[..., :1])], axis=-1)
+    return (pix @ jnp.linalg.inv(K).T) * z[..., None]
+
+
+def unproject(uv, z, K):
+    r"""3D points of pixels at arbitrary (sub-pixel) coordinates: ``P = z K^{-1} [u, v, 1]``.
+
+    ``backproject`` is the special case ``uv = pixel_grid(h, w)``. The paper's 3D point
+    loss needs this form for :math:`P_{t'} = \hat D_{t'}(p_{t'}) K^{-1} p_{t'}`, where
+    ``p_{t'}`` is a reprojected, non-integer location.
+
+    Args:
+      uv: ``[..., 2]`` pixel coordinates.
+      z: ``[...]`` depth (camera ``z``) of each.
+      K: ``[3, 3]`` intrinsics.
+
+    Returns:
+      ``[..., 3]`` points in the camera frame.
+    """
+    c = Contract("unproject")
+    uv = c.floating("uv", uv, "... 2")
+    z = c.floating("z", z, "...", like=uv)
+    K = c.floating("K", K, "3 3", like=uv)
+    if z.shape != uv.shape[:-1]:
+        raise ValueError(
+            f"unproject: argument `z` must have shape {tuple(uv.shape[:-1])} (uv's without its "
+            f"last axis), got shape {tuple(z.shape)}"
+        )
+    return _unproject(uv, z, K)
 
 
 def project(points, K, *, eps: float = MIN_DEPTH):

@@ -45,6 +45,13 @@ def test_project_matches_opencv(K, pts):
     np.testing.assert_allclose(z, pts[:, 2])
 
 
+@given(S.intrinsics(H, W), st.lists(st.tuples(st.floats(-5, 20), st.floats(-5, 15), st.floats(0.1, 80)), min_size=1, max_size=20))
+def test_unproject_inverts_project_at_subpixel_coordinates(K, pts):
+    pts = np.asarray(pts)
+    uv, z = G.project(pts, K)
+    np.testing.assert_allclose(G.unproject(uv, z, K), pts, rtol=1e-10, atol=1e-10)
+
+
 def test_backproject_with_skew_uses_full_inverse():
     K = np.array([[100.0, 3.0, 8.0], [0.0, 90.0, 6.0], [0.0, 0.0, 1.0]])
     depth = np.linspace(1, 5, H * W).reshape(H, W)
