@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sdjax import geometry as G
+from sdjax import losses as Lo
 from sdjax import sampling
 
 rng = np.random.default_rng(0)
@@ -42,6 +43,11 @@ KERNELS = [
     ("reproject", G.reproject, (DEPTH, T, K)),
     ("bilinear", sampling.bilinear, (IMAGE, UV)),
     ("nearest", sampling.nearest, (LABELS, UV)),
+    ("ssim_dissimilarity", Lo.ssim_dissimilarity, (IMAGE, IMAGE[::-1])),
+    ("reprojection_error", Lo.reprojection_error, (IMAGE, IMAGE[:, ::-1])),
+    ("smoothness_loss", Lo.smoothness_loss, (DEPTH, IMAGE)),
+    ("road_loss", Lo.road_loss, (DEPTH, LABELS % 2)),
+    ("point_error", Lo.point_error, (POINTS, DEPTH, UV, T, K)),
 ]
 
 
@@ -74,9 +80,10 @@ def test_plain_jit_and_vmap_agree(name, fn, args):
 
 
 PUBLIC = [getattr(G, n) for n in G.__all__ if callable(getattr(G, n))] + [sampling.bilinear, sampling.nearest]
+LOSSES = [getattr(Lo, n) for n in Lo.__all__ if callable(getattr(Lo, n)) and not isinstance(getattr(Lo, n), type)]
 
 
-@pytest.mark.parametrize("fn", PUBLIC, ids=lambda f: f.__name__)
+@pytest.mark.parametrize("fn", PUBLIC + LOSSES, ids=lambda f: f.__name__)
 def test_options_are_keyword_only(fn):
     for p in inspect.signature(fn).parameters.values():
         if p.default is not inspect.Parameter.empty:

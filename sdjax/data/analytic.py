@@ -1,4 +1,4 @@
-"""A tiny analytic street: a textured road plane, a facade and one box-shaped car.
+"""A tiny analytic street: a textured road and sidewalk, a facade, poles and one car.
 
 Exact depth, pose and semantics for three frames ``(t-1, t, t+1)`` by closed-form ray
 casting, so geometry and loss tests (and the demo) have ground truth without the full
@@ -51,8 +51,8 @@ def _texture(p, seed: float):
     x, y, z = p[..., 0], p[..., 1], p[..., 2]
     f = (
         jnp.sin(0.9 * x + seed) * jnp.cos(0.7 * z - 0.5 * seed)
-        + 0.5 * jnp.sin(2.1 * x + 1.9 * z + 2.0 * y + seed)
-        + 0.25 * jnp.cos(4.3 * z - 3.1 * x + 3.3 * y)
+        + 0.5 * jnp.sin(2.1 * x + 1.3 * z + 2.0 * y + seed)
+        + 0.25 * jnp.cos(1.9 * z - 3.1 * x + 3.3 * y)
     )
     base = 0.5 + 0.25 * f
     return jnp.stack([base, 0.5 + 0.2 * jnp.sin(2.3 * f + seed), 1.0 - base * 0.8], -1)
@@ -77,6 +77,7 @@ def make_analytic_scene(
     car_velocity: tuple[float, float, float] = (0.0, 0.0, 1.0),
     camera_height: float = 1.65,
     wall_distance: float = 40.0,
+    supersample: int = 3,
 ) -> AnalyticScene:
     """Renders the three frames.
 
@@ -88,36 +89,59 @@ def make_analytic_scene(
         drives along with the camera, ``(0, 0, 0)`` parks it.
       camera_height: height of the camera above the road.
       wall_distance: z of the facade that closes the street (no sky in view).
+      supersample: colour samples per pixel along each axis (anti-aliasing).
     """
     fx = 0.58 * width  # KITTI's normalised focal length
     K = np.array([[fx, 0, (width - 1) / 2], [0, fx, (height - 1) / 2], [0, 0, 1]], np.float32)
     T_w_c = np.stack(
         [np.asarray(G.pose_vec_to_mat(np.array([0, 0, k * speed, 0, k * yaw_rate, 0], np.float32))) for k in (-1, 0, 1)]
     )
-    car_lo = np.array([1.0, camera_height - 1.5, 8.0], np.float32)
-    car_hi = np.array([2.8, camera_height, 12.0], np.float32)
     vel = np.asarray(car_velocity, np.float32)
+    top = camera_height  # y of the road surface (y points down)
+    # Surfaces: 0 road (sidewalk left of x = -2.5), 1 facade, 2 the car, 3.. poles.
+    boxes = [((1.0, top - 1.5, 8.0), (2.8, top, 12.0))]  # the car, first: it may move
+    boxes += [((-3.4, top - 4.0, z), (-3.1, top, z + 0.3)) for z in (5.0, 11.0, 17.0, 23.0)]
+    boxes += [((4.2, top - 3.5, z), (4.5, top, z + 0.3)) for z in (14.0, 26.0)]
+    lo = np.array([b[0] for b in boxes], np.float32)
+    hi = np.array([b[1] for b in boxes], np.float32)
 
-    rays_c = np.concatenate([np.asarray(G.pixel_grid(height, width)), np.ones((height, width, 1), np.float32)], -1)
-    rays_c = rays_c @ np.linalg.inv(K).T  # z = 1: distance along the ray is camera depth
-
-    frames = []
-    for k in range(3):
+    def render(k, K_r, h, w):
+        rays_c = np.concatenate([np.asarray(G.pixel_grid(h, w)), np.ones((h, w, 1), np.float32)], -1)
+        rays_c = rays_c @ np.linalg.inv(K_r).T  # z = 1: distance along the ray is camera depth
         R, o = T_w_c[k, :3, :3], T_w_c[k, :3, 3]
         d = jnp.asarray(rays_c @ R.T)
-        t_road = jnp.where(d[..., 1] > 1e-6, (camera_height - o[1]) / jnp.where(d[..., 1] > 1e-6, d[..., 1], 1.0), jnp.inf)
+        down = d[..., 1] > 1e-6
+        t_road = jnp.where(down, (top - o[1]) / jnp.where(down, d[..., 1], 1.0), jnp.inf)
         t_wall = jnp.where(d[..., 2] > 1e-6, (wall_distance - o[2]) / d[..., 2], jnp.inf)
         shift = vel * (k - 1)
-        t_car = _box_hit(jnp.asarray(o), d, car_lo + shift, car_hi + shift)
-        ts = jnp.stack([t_road, t_wall, t_car], -1)
+        t_boxes = [
+            _box_hit(jnp.asarray(o), d, lo[i] + (shift if i == 0 else 0), hi[i] + (shift if i == 0 else 0))
+            for i in range(len(boxes))
+        ]
+        ts = jnp.stack([t_road, t_wall, *t_boxes], -1)
         which = jnp.argmin(ts, -1)
         t = jnp.min(ts, -1)
         p = o + t[..., None] * d
         p_obj = jnp.where((which == 2)[..., None], p - shift, p)  # the car's texture moves with it
-        colour = jnp.stack([_texture(p_obj, s) for s in (0.0, 1.3, 2.9)], 0)
+        seeds = (0.0, 1.3, 2.9) + (4.1,) * (len(boxes) - 1)
+        colour = jnp.stack([_texture(p_obj, s) for s in seeds], 0)
         image = jnp.take_along_axis(colour, which[None, ..., None].repeat(3, -1), 0)[0]
-        labels = jnp.array([sem.ROAD, sem.BUILDING, sem.CAR], jnp.int32)[which]
-        frames.append((np.clip(np.asarray(image), 0, 1), np.asarray(t), np.asarray(labels), np.asarray(which == 2)))
+        sidewalk = (which == 0) & (p[..., 0] < -2.5)
+        image = jnp.where(sidewalk[..., None], 0.6 + 0.3 * image[..., ::-1], image)
+        return np.asarray(image), np.asarray(t), np.asarray(which), np.asarray(sidewalk)
+
+    surface_labels = np.array([sem.ROAD, sem.BUILDING, sem.CAR] + [sem.POLE] * (len(boxes) - 1), np.int32)
+    frames = []
+    f = supersample
+    K_f = np.asarray(G.scale_intrinsics(K, f, f))
+    for k in range(3):
+        _, depth, which, sidewalk = render(k, K, height, width)
+        # Colour is the mean of f x f sub-pixel samples (an area filter, no aliasing on
+        # the grazing road); geometry and labels are exact at the pixel centres.
+        fine = render(k, K_f, f * height, f * width)[0]
+        image = fine.reshape(height, f, width, f, 3).mean(axis=(1, 3))
+        labels = np.where(sidewalk, sem.SIDEWALK, surface_labels[which])
+        frames.append((np.clip(image, 0, 1), depth, labels, which == 2))
     images, depths, labels, dynamic = (np.stack(x) for x in zip(*frames))
     moving = bool(np.any(vel != 0))
     return AnalyticScene(

@@ -1,0 +1,200 @@
+r"""The paper's total loss (Sec. 3.4), ``L = l1 L_img + l2 L_ss + l3 L_3D + l4 L_road + l5 L_smooth``.
+
+One example of a three-frame snippet ``(t-1, t, t+1)``, frame 1 the target. Multi-scale,
+the Monodepth2 way: each decoder scale's depth is upsampled (bilinear, half-pixel
+centres) to the input resolution and every warp-based term (``L_img``, ``L_ss``,
+``L_3D``) and ``L_road`` is computed there; the smoothness term is computed at each
+scale's own resolution against the image resized to it and weighted by ``1 / 2^s``; the
+total is the mean over scales. (The paper, in TensorFlow after SfMLearner, does not say
+how it handles scales; SfMLearner computed each scale at its own resolution, Monodepth2
+showed that upsampling removes texture-copy artefacts.)
+
+Batch it with ``jax.vmap(functools.partial(objective, config=config))``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+
+from sdjax import geometry as G
+from sdjax import sampling
+from sdjax._checks import Contract
+from sdjax.data import semantics as sem
+from sdjax.losses.photometric import image_loss
+from sdjax.losses.points import point_loss
+from sdjax.losses.semantic import road_loss, semantic_loss, semantic_mismatch_mask
+from sdjax.losses.smoothness import smoothness_loss
+
+__all__ = ["TERMS", "ObjectiveConfig", "objective", "warp_source"]
+
+#: The paper's five terms, in the order of its total loss.
+TERMS = ("img", "ss", "3d", "road", "smooth")
+#: Frame indices of the sources and the target in a snippet (t-1, t, t+1).
+SOURCES, TARGET = (0, 2), 1
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectiveConfig:
+    """Weights, switches and constants of the total loss; defaults are the paper's."""
+
+    # Terms computed and summed; the paper's ablations use subsets, e.g. ("img", "smooth").
+    terms: tuple[str, ...] = TERMS
+    # The paper's lambda_1 .. lambda_5 (L_img, L_ss, L_3D, L_road, L_smooth).
+    w_img: float = 1.0
+    w_ss: float = 0.1
+    w_3d: float = 0.1
+    w_road: float = 0.1
+    w_smooth: float = 1e-3
+    # Use the semantic mismatch mask M in mre and mpe (False: M only marks unusable
+    # samples, i.e. Monodepth2's L_p for L_img).
+    semantic_mask: bool = True
+    # Monodepth2's auto-mask bracket in L_img.
+    automask: bool = True
+    # SSIM weight alpha in re (Eq. 2).
+    alpha: float = 0.85
+    # The paper's b, added to re where M = 1; must exceed any re (re <= 1).
+    b: float = 2.0
+    # The paper's h, added to pe where M = 1; must exceed any pe (metres).
+    h: float = 1e3
+    # Standard deviation of the auto-mask tie-break noise (Monodepth2: 1e-5).
+    noise_scale: float = 1e-5
+    # Sum the exact Iverson forms of L_ss / L_road instead of the surrogates. They pass
+    # no gradient: for checking the surrogates, not for training.
+    exact_ss: bool = False
+    exact_road: bool = False
+    # Labels that count as road for L_road (Cityscapes trainIds road, sidewalk).
+    road_classes: tuple[int, ...] = (sem.ROAD, sem.SIDEWALK)
+    # Number of semantic classes (one-hot width for the L_ss surrogate).
+    num_classes: int = sem.NUM_CLASSES
+
+    def __post_init__(self):
+        unknown = [t for t in self.terms if t not in TERMS]
+        if unknown or not self.terms:
+            raise ValueError(f"ObjectiveConfig.terms: expected a non-empty subset of {TERMS}, got {self.terms!r}")
+        if self.b <= 1.0:
+            raise ValueError(f"ObjectiveConfig.b: must exceed every re (which is <= 1), got {self.b}")
+        if self.h <= 0:
+            raise ValueError(f"ObjectiveConfig.h: must be positive (metres), got {self.h}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"ObjectiveConfig.alpha: must lie in [0, 1], got {self.alpha}")
+        for name in ("w_img", "w_ss", "w_3d", "w_road", "w_smooth", "noise_scale"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"ObjectiveConfig.{name}: must be >= 0, got {getattr(self, name)}")
+
+    def weight(self, term: str) -> float:
+        return getattr(self, f"w_{term}")
+
+
+def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: int | None = None):
+    r"""Synthesises the target view from one source: :math:`\hat I_{t'\to t}`, :math:`\hat S_{t'\to t}`.
+
+    Args:
+      depth_tgt: ``[h, w]`` target depth.
+      T_src_tgt: ``[4, 4]`` target-to-source transform (the paper's :math:`\hat T_{t\to t'}`).
+      K: ``[3, 3]`` intrinsics.
+      image_src: ``[h, w, 3]`` source image.
+      labels_src: ``[h, w]`` integer source labels.
+      num_classes: also warp the one-hot labels bilinearly (for the ``L_ss`` surrogate).
+
+    Returns:
+      dict with ``uv`` ``[h, w, 2]``, ``points_src`` ``[h, w, 3]``, ``valid`` (in the source
+      image and in front of its camera), ``image``, ``labels`` (nearest) and, if asked,
+      ``onehot`` ``[h, w, num_classes]``.
+    """
+    uv, points_src, in_front = G.reproject(depth_tgt, T_src_tgt, K)
+    image, in_bounds = sampling.bilinear(image_src, uv)
+    labels, _ = sampling.nearest(labels_src, uv)
+    out = {"uv": uv, "points_src": points_src, "valid": in_front & in_bounds, "image": image, "labels": labels}
+    if num_classes is not None:
+        onehot = (labels_src[..., None] == jnp.arange(num_classes)).astype(image_src.dtype)
+        out["onehot"], _ = sampling.bilinear(onehot, uv)
+    return out
+
+
+def _resize(x, shape):
+    return x if x.shape == tuple(shape) else jax.image.resize(x, shape, method="linear")
+
+
+def objective(images, depths, T_src_tgt, semantics, K, *, key=None, config: ObjectiveConfig = ObjectiveConfig()):
+    r"""The total loss of one snippet, every term, and the per-pixel maps of the finest scale.
+
+    Args:
+      images: ``[3, H, W, 3]`` frames ``t-1, t, t+1`` in [0, 1].
+      depths: ``[3, H, W]`` depth of the three frames, or a sequence of such arrays, one
+        per decoder scale (finest first, ``[3, h_s, w_s]``).
+      T_src_tgt: ``[2, 4, 4]`` target-to-source transforms for the sources ``t-1, t+1``.
+      semantics: ``[3, H, W]`` integer labels (Cityscapes trainIds, 255 ignore).
+      K: ``[3, 3]`` intrinsics at ``H x W``.
+      key: PRNG key for the auto-mask tie-break (None: no noise).
+      config: weights, switches and constants.
+
+    Returns:
+      ``(total, terms, maps)``: the scalar; a dict with each computed term (mean over
+      scales; ``ss_exact`` and ``road_exact`` for the exact brackets, ``automask`` and
+      ``mismatch`` the kept / masked fractions); the finest scale's per-pixel maps.
+    """
+    c = Contract("objective")
+    images = c.floating("images", images, "3 H W 3")
+    if not isinstance(depths, Sequence):
+        depths = (depths,)
+    depths = [c.floating(f"depths[{s}]", d, "3 _ _", like=images) for s, d in enumerate(depths)]
+    T_src_tgt = c.floating("T_src_tgt", T_src_tgt, "2 4 4", like=images)
+    semantics = c.integer("semantics", semantics, "3 H W")
+    K = c.floating("K", K, "3 3", like=images)
+    _, H, W, _ = images.shape
+    terms = config.terms
+    src = jnp.asarray(SOURCES)
+    I_t, S_t = images[TARGET], semantics[TARGET]
+    I_src, S_src = images[src], semantics[src]
+    T_tgt_src = G.se3_inverse(T_src_tgt)
+    want_onehot = "ss" in terms and not config.exact_ss
+
+    per_scale, maps = [], {}
+    for s, depth_s in enumerate(depths):
+        D = _resize(depth_s, (3, H, W))
+        warp = jax.vmap(
+            lambda T, im, lab: warp_source(
+                D[TARGET], T, K, im, lab, num_classes=config.num_classes if want_onehot else None
+            )
+        )(T_src_tgt, I_src, S_src)
+        if config.semantic_mask:
+            M = semantic_mismatch_mask(S_t, warp["labels"], warp["valid"])
+        else:
+            M = (~warp["valid"]).astype(jnp.float32)
+        values, scale_maps = {"mismatch": jnp.mean(jnp.min(M, axis=0))}, {"mismatch": M, "depth": D[TARGET]}
+        if "img" in terms:
+            k = None if key is None else jax.random.fold_in(key, s)
+            v, m = image_loss(I_t, warp["image"], I_src, M, alpha=config.alpha, b=config.b,
+                              automask=config.automask, key=k, noise_scale=config.noise_scale)
+            values.update(img=v, automask=jnp.mean(m["automask"]))
+            scale_maps.update({f"img_{n}": x for n, x in m.items()})
+        if "ss" in terms:
+            onehot = warp["onehot"] if want_onehot else jax.nn.one_hot(warp["labels"], config.num_classes, dtype=images.dtype)
+            v, m = semantic_loss(S_t, warp["labels"], onehot)
+            values.update(ss=m["exact_value"] if config.exact_ss else v, ss_exact=m["exact_value"])
+            scale_maps.update(ss=m["loss"], ss_exact=m["exact"])
+        if "3d" in terms:
+            v, m = point_loss(G.backproject(D[TARGET], K), D[src], warp["uv"], T_tgt_src, M, K, h=config.h)
+            values["3d"] = v
+            scale_maps.update({f"3d_{n}": x for n, x in m.items()})
+        if "road" in terms:
+            v, m = road_loss(D[TARGET], S_t, classes=config.road_classes)
+            values.update(road=m["exact_value"] if config.exact_road else v, road_exact=m["exact_value"])
+            scale_maps.update(road=m["loss"], road_exact=m["exact"])
+        if "smooth" in terms:
+            h_s, w_s = depth_s.shape[1:]
+            v, m = smoothness_loss(1.0 / depth_s[TARGET], _resize(I_t, (h_s, w_s, 3)))
+            values["smooth"] = v / 2**s
+            scale_maps["smooth"] = m["loss"]
+        per_scale.append(values)
+        if s == 0:
+            maps = {**scale_maps, "warped": warp["image"], "warped_labels": warp["labels"],
+                    "uv": warp["uv"], "valid": warp["valid"]}
+    out = {name: jnp.mean(jnp.stack([v[name] for v in per_scale])) for name in per_scale[0]}
+    total = sum(config.weight(t) * out[t] for t in terms)
+    out["total"] = total
+    return total, out, maps

@@ -1,0 +1,163 @@
+r"""Photometric terms: SSIM, the reconstruction error ``re``, the auto-mask, and ``L_img``.
+
+Paper, Sec. 3.1-3.2: Eqs. (2) ``re``, (4) the auto-mask :math:`\mu`, (5) the minimum
+reprojection loss ``L_p`` and (8) its semantic version ``L_img`` with
+``mre = re + b M_{t'}``.
+
+Per-example kernels: no batch axis; sources stacked on a leading axis ``S`` (the paper's
+``t' in {t-1, t+1}``, so ``S = 2``). Every loss returns ``(value, maps)``: the scalar and
+a dict of per-pixel maps, whose ``"loss"`` entry is the per-pixel contribution (``value``
+is its mean).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from sdjax._checks import Contract
+
+__all__ = ["auto_mask", "image_loss", "reprojection_error", "ssim_dissimilarity"]
+
+SSIM_C1 = 0.01**2
+SSIM_C2 = 0.03**2
+
+
+def _box3(x):
+    """3x3 mean filter with reflection padding (PyTorch ``ReflectionPad2d(1)``) on ``[h, w, C]``."""
+    p = jnp.pad(x, ((1, 1), (1, 1), (0, 0)), mode="reflect")
+    h, w = x.shape[:2]
+    return sum(p[i : i + h, j : j + w] for i in range(3) for j in range(3)) / 9.0
+
+
+def ssim_dissimilarity(x, y):
+    r"""Per-pixel ``clip((1 - SSIM(x, y)) / 2, 0, 1)``, averaged over channels.
+
+    The Monodepth2 convention: 3x3 box-filter statistics with reflection padding 1,
+    ``C1 = 0.01^2``, ``C2 = 0.03^2``, for images in [0, 1].
+
+    Args:
+      x, y: ``[h, w, C]`` images.
+
+    Returns:
+      ``[h, w]`` dissimilarity in [0, 1].
+    """
+    c = Contract("ssim_dissimilarity")
+    x = c.floating("x", x, "h w C")
+    y = c.floating("y", y, "h w C", like=x)
+    mu_x, mu_y = _box3(x), _box3(y)
+    sigma_x = _box3(x * x) - mu_x**2
+    sigma_y = _box3(y * y) - mu_y**2
+    sigma_xy = _box3(x * y) - mu_x * mu_y
+    n = (2 * mu_x * mu_y + SSIM_C1) * (2 * sigma_xy + SSIM_C2)
+    d = (mu_x**2 + mu_y**2 + SSIM_C1) * (sigma_x + sigma_y + SSIM_C2)
+    return jnp.mean(jnp.clip((1 - n / d) / 2, 0, 1), axis=-1)
+
+
+def reprojection_error(target, pred, *, alpha: float = 0.85):
+    r"""The paper's Eq. (2), ``re = (alpha / 2) (1 - SSIM) + (1 - alpha) |I_t - I_hat|``.
+
+    ``(1 - SSIM) / 2`` is clipped to [0, 1] and the L1 term is the *mean* over channels, as
+    in Monodepth2 (the paper writes a 1-norm, a sum over channels; the mean keeps
+    ``re <= 1`` for images in [0, 1], which the constant ``b`` of ``L_img`` relies on).
+
+    Args:
+      target: ``[h, w, C]`` target image ``I_t``.
+      pred: ``[h, w, C]`` reconstruction ``I_hat_{t' -> t}`` (or an unwarped source).
+      alpha: SSIM weight.
+
+    Returns:
+      ``[h, w]`` per-pixel error in [0, 1].
+    """
+    c = Contract("reprojection_error")
+    target = c.floating("target", target, "h w C")
+    pred = c.floating("pred", pred, "h w C", like=target)
+    l1 = jnp.mean(jnp.abs(target - pred), axis=-1)
+    return alpha * ssim_dissimilarity(target, pred) + (1 - alpha) * l1
+
+
+def auto_mask(min_error, min_identity_error, *, noise=None):
+    r"""Monodepth2's auto-mask, the Iverson bracket of the paper's Eqs. (4) and (8).
+
+    ``mu = [min_t' (m)re(I_t, I_hat_{t'->t}) < min_t' re(I_t, I_{t'})]``: keep a pixel only
+    where warping explains it better than not moving at all (static camera, objects
+    moving with the camera, textureless regions drop out).
+
+    Monodepth2 breaks ties (a camera that did not move warps to the identity exactly) by
+    adding ``1e-5 N(0, 1)`` to each source's identity error. Here one noise map is added
+    to the *minimum* identity error, so the mask is the same whichever order the sources
+    come in.
+
+    Args:
+      min_error: ``[h, w]`` minimum over sources of the warped error.
+      min_identity_error: ``[h, w]`` minimum over sources of the un-warped error.
+      noise: optional ``[h, w]`` tie-break added to ``min_identity_error``.
+
+    Returns:
+      ``[h, w]`` bool mask, True where the pixel is kept.
+    """
+    c = Contract("auto_mask")
+    min_error = c.floating("min_error", min_error, "h w")
+    min_identity_error = c.floating("min_identity_error", min_identity_error, "h w", like=min_error)
+    if noise is not None:
+        min_identity_error = min_identity_error + c.floating("noise", noise, "h w", like=min_error)
+    return min_error < min_identity_error
+
+
+def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: float = 2.0,
+               automask: bool = True, key=None, noise_scale: float = 1e-5):
+    r"""``L_img``, the paper's Eq. (8): auto-masked minimum of ``mre = re + b M_{t'}``.
+
+    .. math::
+       L_{img} = \sum_{u,v} \Big[\min_{t'} mre(I_t, \hat I_{t'\to t}) < \min_{t'} re(I_t, I_{t'})\Big]
+                 \min_{t'} mre(I_t, \hat I_{t'\to t})
+
+    ``b`` must exceed every ``re``; since ``re <= 1`` (see ``reprojection_error``), the
+    default ``b = 2`` does. A pixel whose sources are all masked then has ``min mre > 1``,
+    loses to the identity error and drops out; a pixel masked in one source only takes the
+    other. The paper sums over pixels; here the sum is divided by the pixel count (a
+    constant factor, so the weights keep their meaning across resolutions). With
+    ``mismatch = 0`` this is Monodepth2's ``L_p`` (Eq. 5).
+
+    Args:
+      target: ``[h, w, 3]`` target image.
+      warped: ``[S, h, w, 3]`` sources warped into the target.
+      sources: ``[S, h, w, 3]`` the source images, un-warped (for the auto-mask).
+      mismatch: ``[S, h, w]`` the semantic mismatch mask ``M_{t'}`` (1 = exclude).
+      alpha: SSIM weight of ``re``.
+      b: the paper's constant ``b``.
+      automask: apply the auto-mask bracket (False: plain minimum reprojection).
+      key: PRNG key for the auto-mask tie-break noise (None: no noise).
+      noise_scale: standard deviation of that noise.
+
+    Returns:
+      ``(value, maps)`` with maps ``loss``, ``re`` ``[S, h, w]``, ``re_identity``
+      ``[S, h, w]``, ``min_mre``, ``automask`` (float 0/1), ``selected_source`` (int).
+    """
+    c = Contract("image_loss")
+    target = c.floating("target", target, "h w C")
+    warped = c.floating("warped", warped, "S h w C", like=target)
+    sources = c.floating("sources", sources, "S h w C", like=target)
+    mismatch = c.shape("mismatch", mismatch, "S h w").astype(target.dtype)
+    re = jax.vmap(lambda p: reprojection_error(target, p, alpha=alpha))(warped)
+    mre = re + b * mismatch
+    min_mre = jnp.min(mre, axis=0)
+    if automask:
+        re_identity = jax.vmap(lambda p: reprojection_error(target, p, alpha=alpha))(sources)
+        noise = None if key is None else noise_scale * jax.random.normal(key, min_mre.shape, min_mre.dtype)
+        mu = auto_mask(min_mre, jnp.min(re_identity, axis=0), noise=noise).astype(target.dtype)
+    else:
+        re_identity = jnp.zeros_like(re)
+        # Without the auto-mask a pixel masked in every source is still dropped (its
+        # mre exceeds b), so the constant b never enters the loss.
+        mu = (min_mre < b).astype(target.dtype)
+    loss_map = mu * min_mre
+    maps = {
+        "loss": loss_map,
+        "re": re,
+        "re_identity": re_identity,
+        "min_mre": min_mre,
+        "automask": mu,
+        "selected_source": jnp.argmin(mre, axis=0),
+    }
+    return jnp.mean(loss_map), maps
