@@ -92,7 +92,7 @@ def test_options_are_keyword_only(fn):
 
 BAD = [
     ("pixel_grid", lambda: G.pixel_grid(0, 4), "`h`", "got 0"),
-    ("intrinsics", None, None, None),
+    ("intrinsics", lambda: G.intrinsics(np.ones(2), 1.0, 0.5, 0.5), "`fx`", r"must have shape \[\], got shape \(2,\)"),
     ("backproject", lambda: G.backproject(np.ones((4, 5, 1), np.float32), K), "`depth`", r"\[h, w\], got shape \(4, 5, 1\)"),
     ("project", lambda: G.project(np.ones((4, 2), np.float32), K), "`points`", r"\[\.\.\., 3\], got shape \(4, 2\)"),
     ("unproject", lambda: G.unproject(UV, DEPTH[:4], K), "`z`", r"\(8, 12\).*got shape \(4, 12\)"),
@@ -110,7 +110,6 @@ BAD = [
     ("bilinear", lambda: sampling.bilinear(IMAGE[..., 0], UV), "`image`", r"\[H, W, C\], got shape \(8, 12\)"),
     ("nearest", lambda: sampling.nearest(LABELS, UV[..., :1]), "`uv`", r"\[\.\.\., 2\], got shape \(8, 12, 1\)"),
 ]
-BAD = [b for b in BAD if b[1] is not None]
 
 
 @pytest.mark.parametrize("name,call,arg,shape", BAD, ids=[b[0] for b in BAD])
@@ -121,7 +120,7 @@ def test_bad_shape_names_argument_and_shapes(name, call, arg, shape):
 
 
 def test_every_public_function_has_a_bad_input_test():
-    covered = {b[0] for b in BAD} | {"intrinsics"}  # intrinsics takes four scalars
+    covered = {b[0] for b in BAD}
     assert covered >= {f.__name__ for f in PUBLIC}
 
 

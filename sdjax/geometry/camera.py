@@ -46,10 +46,11 @@ def pixel_grid(h: int, w: int, *, dtype=jnp.float32):
 
 
 def intrinsics(fx, fy, cx, cy, *, dtype=jnp.float32):
-    """The ``[3, 3]`` matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``."""
+    """The ``[3, 3]`` matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` from four scalars."""
+    c = Contract("intrinsics")
+    fx, fy, cx, cy = (c.shape(n, jnp.asarray(x, dtype), "") for n, x in zip(("fx", "fy", "cx", "cy"), (fx, fy, cx, cy)))
     z = jnp.zeros((), dtype)
     o = jnp.ones((), dtype)
-    fx, fy, cx, cy = (jnp.asarray(x, dtype) for x in (fx, fy, cx, cy))
     return jnp.stack([jnp.stack([fx, z, cx]), jnp.stack([z, fy, cy]), jnp.stack([z, z, o])])
 
 
