@@ -26,6 +26,41 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _nonneg_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+    return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
+def _synth_export(args: argparse.Namespace) -> int:
+    from sdjax.data.synthetic.export import export
+
+    if args.frames < 3:
+        raise SystemExit(f"sdjax synth export: argument --frames: a drive needs at least 3 frames, got {args.frames}")
+    summary = export(args.out, drives=args.drives, frames=args.frames, height=args.height, width=args.width,
+                     seed=args.seed, lidar=not args.no_lidar, odometry=not args.no_odometry,
+                     semantic_noise=args.semantic_noise, trajectory=args.trajectory)
+    print(f"wrote {len(summary['raw'])} drives under {args.out} (raw layout"
+          f"{', odometry layout' if summary['odometry'] else ''}); split files:")
+    for name, path in summary["splits"].items():
+        print(f"  {name}: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sdjax",
@@ -42,12 +77,38 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--height", type=_positive_int, default=96, help="image height (default: 96)")
     demo.add_argument("--width", type=_positive_int, default=320, help="image width (default: 320)")
     demo.set_defaults(func=_demo)
+
+    synth = sub.add_parser("synth", help="the synthetic driving world")
+    synth_sub = synth.add_subparsers(dest="synth_command", metavar="COMMAND", required=True)
+    ex = synth_sub.add_parser(
+        "export",
+        help="render drives and write them in KITTI's raw and odometry layouts",
+        description="Renders procedural drives (RGB, semantics, simulated 64-beam LiDAR) and writes "
+        "them in KITTI's raw layout (<date>/<date>_drive_<id>_sync/...) and odometry layout "
+        "(sequences/NN, poses/NN.txt), with split files in monodepth2's format under splits/.",
+    )
+    ex.add_argument("--out", required=True, help="output folder")
+    ex.add_argument("--drives", type=_count, default=3, help="number of drives (default: 3)")
+    ex.add_argument("--frames", type=_count, default=20, help="frames per drive, at least 3 (default: 20)")
+    ex.add_argument("--height", type=_positive_int, default=128, help="image height (default: 128)")
+    ex.add_argument("--width", type=_positive_int, default=416, help="image width (default: 416)")
+    ex.add_argument("--seed", type=int, default=0, help="seed of the first drive; drive k uses seed + k (default: 0)")
+    ex.add_argument("--trajectory", default="procedural", help="'procedural' or 'kitti:04|09|10' (default: procedural)")
+    ex.add_argument("--semantic-noise", type=_nonneg_float, default=0.5,
+                    help="strength of segmentation-like label noise, 0 = exact labels (default: 0.5)")
+    ex.add_argument("--no-lidar", action="store_true", help="skip the velodyne_points scans")
+    ex.add_argument("--no-odometry", action="store_true", help="skip the odometry layout")
+    ex.set_defaults(func=_synth_export)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as e:  # bad values the library rejects, with its message
+        parser.exit(2, f"sdjax: error: {e}\n")
 
 
 if __name__ == "__main__":
