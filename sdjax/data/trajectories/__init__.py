@@ -1,0 +1,1 @@
+"""KITTI odometry ground-truth poses (package data; see README.md here)."""
