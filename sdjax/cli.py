@@ -7,14 +7,23 @@ import json
 import sys
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 8:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 8, got {value}")
-    return value
+def _int_at_least(minimum: int):
+    """An argparse type: an integer no smaller than ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+_image_size = _int_at_least(8)
+_count = _int_at_least(1)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -33,16 +42,6 @@ def _nonneg_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
     if not value >= 0:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
     return value
 
 
@@ -74,8 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
         "into t with reproject + bilinear sampling, and writes a figure and JSON summary.",
     )
     demo.add_argument("--workdir", default="runs/demo", help="output folder (default: runs/demo)")
-    demo.add_argument("--height", type=_positive_int, default=96, help="image height (default: 96)")
-    demo.add_argument("--width", type=_positive_int, default=320, help="image width (default: 320)")
+    demo.add_argument("--height", type=_image_size, default=96, help="image height (default: 96)")
+    demo.add_argument("--width", type=_image_size, default=320, help="image width (default: 320)")
     demo.set_defaults(func=_demo)
 
     synth = sub.add_parser("synth", help="the synthetic driving world")
@@ -90,8 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", required=True, help="output folder")
     ex.add_argument("--drives", type=_count, default=3, help="number of drives (default: 3)")
     ex.add_argument("--frames", type=_count, default=20, help="frames per drive, at least 3 (default: 20)")
-    ex.add_argument("--height", type=_positive_int, default=128, help="image height (default: 128)")
-    ex.add_argument("--width", type=_positive_int, default=416, help="image width (default: 416)")
+    ex.add_argument("--height", type=_image_size, default=128, help="image height (default: 128)")
+    ex.add_argument("--width", type=_image_size, default=416, help="image width (default: 416)")
     ex.add_argument("--seed", type=int, default=0, help="seed of the first drive; drive k uses seed + k (default: 0)")
     ex.add_argument("--trajectory", default="procedural", help="'procedural' or 'kitti:04|09|10' (default: procedural)")
     ex.add_argument("--semantic-noise", type=_nonneg_float, default=0.5,
