@@ -60,6 +60,25 @@ def _synth_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    from sdjax.config import load_config
+    from sdjax.train import Interrupted, NonFiniteError, train
+
+    config = load_config(args.config, args.set)
+    try:
+        last = train(config, args.workdir, show_progress=not args.no_progress)
+    except Interrupted as e:
+        print(f"sdjax train: {e}", file=sys.stderr)
+        return 130
+    except NonFiniteError as e:
+        print(f"sdjax train: stopped: {e}. The last good checkpoint is kept in {args.workdir}/checkpoints.",
+              file=sys.stderr)
+        return 1
+    print(f"trained to step {last.get('step')} (loss {last.get('loss', float('nan')):.4f}); "
+          f"checkpoints in {args.workdir}/checkpoints, metrics in {args.workdir}/metrics.jsonl")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sdjax",
@@ -98,6 +117,19 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--no-lidar", action="store_true", help="skip the velodyne_points scans")
     ex.add_argument("--no-odometry", action="store_true", help="skip the odometry layout")
     ex.set_defaults(func=_synth_export)
+
+    tr = sub.add_parser(
+        "train",
+        help="train the depth and pose networks",
+        description="Trains (or resumes, from the latest complete checkpoint in WORKDIR) the depth and pose "
+        "networks with the paper's objective. Configs live in experiments/configs/.",
+    )
+    tr.add_argument("--config", required=True, help="a config name in experiments/configs/ or a path to a .py file")
+    tr.add_argument("--workdir", required=True, help="where checkpoints, metrics.jsonl, tensorboard/ and images/ go")
+    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config field, e.g. --set steps=100 --set depth.width=0.5 (repeatable)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.set_defaults(func=_train)
     return parser
 
 

@@ -1,0 +1,15 @@
+"""The paper's pose setting on KITTI odometry (train on 00-08, test on 09 and 10).
+
+    sdjax train --config kitti_odom --workdir runs/kitti_odom --set data.root=/path/to/kitti_odometry
+
+Same optimisation and losses as ``kitti_eigen``. Needs the KITTI reader (a later issue).
+"""
+
+import dataclasses
+
+from sdjax.config import load_config
+
+config = dataclasses.replace(
+    load_config("kitti_eigen"),
+    data=dataclasses.replace(load_config("kitti_eigen").data, split="odom"),
+)

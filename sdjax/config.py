@@ -1,0 +1,186 @@
+"""Training configuration: a frozen dataclass tree, loaded from ``experiments/configs``.
+
+A config file is a Python file that defines ``config`` (a ``TrainConfig``); variants
+import a base config and ``dataclasses.replace`` a few fields. ``--set key=value``
+overrides any field, nested ones with dots (``--set depth.width=0.5``,
+``--set loss.terms=img,smooth``); values are parsed with the field's type, and an unknown
+key or a bad value is an error that names the key, before anything compiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import typing
+from pathlib import Path
+
+from sdjax.losses.objective import ObjectiveConfig
+from sdjax.models.depth_net import MIN_SIZE, DepthNetConfig
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "experiments" / "configs"
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    """Where the training snippets come from."""
+
+    # "synthetic" (the built-in world) or "kitti" (needs the KITTI reader, issue 6).
+    source: str = "synthetic"
+    # Synthetic world: number of training drives, frames per drive, label-noise strength.
+    train_drives: int = 4
+    frames_per_drive: int = 24
+    semantic_noise: float = 0.5
+    # Held-out synthetic drives for the evaluation at the end of a run.
+    eval_drives: int = 1
+    # KITTI: dataset root and split name (used once the KITTI pipeline exists).
+    root: str = ""
+    split: str = "eigen_zhou"
+
+    def __post_init__(self):
+        if self.source not in ("synthetic", "kitti"):
+            raise ValueError(f"config data.source: expected 'synthetic' or 'kitti', got {self.source!r}")
+        for name in ("train_drives", "frames_per_drive", "eval_drives"):
+            if getattr(self, name) < (3 if name == "frames_per_drive" else 1):
+                raise ValueError(f"config data.{name}: too small, got {getattr(self, name)}")
+        if self.semantic_noise < 0:
+            raise ValueError(f"config data.semantic_noise: must be >= 0, got {self.semantic_noise}")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs; the defaults are the paper's where it gives them."""
+
+    # Optimisation steps.
+    steps: int = 200_000
+    # Snippets per step (the paper: 4), split over all devices.
+    batch_size: int = 4
+    # Training resolution (the paper: 256 x 832).
+    height: int = 256
+    width: int = 832
+    # Save a checkpoint every this many steps (and at the end), keep the last this many.
+    checkpoint_every: int = 5_000
+    keep_checkpoints: int = 3
+    # Log metrics every this many steps; write a depth picture every this many.
+    log_every: int = 100
+    image_every: int = 5_000
+    # Seed of parameters, data order and the auto-mask noise.
+    seed: int = 0
+    # Adam (the paper: lr 2e-4, beta1 0.9, beta2 0.99), and the schedule: "constant" or
+    # "cosine" (decay to 0 over the run).
+    lr: float = 2e-4
+    b1: float = 0.9
+    b2: float = 0.99
+    lr_schedule: str = "constant"
+    # Pose network channel multiplier.
+    pose_width: float = 1.0
+    # The depth network, the loss and the data.
+    depth: DepthNetConfig = DepthNetConfig()
+    loss: ObjectiveConfig = ObjectiveConfig()
+    data: DataConfig = DataConfig()
+
+    def __post_init__(self):
+        for name in ("steps", "batch_size", "checkpoint_every", "keep_checkpoints", "log_every", "image_every"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"config {name}: must be a positive integer, got {value!r}")
+        if self.height < MIN_SIZE or self.width < MIN_SIZE:
+            raise ValueError(
+                f"config height x width: the networks halve each side seven times and need at least "
+                f"{MIN_SIZE} x {MIN_SIZE}, got {self.height} x {self.width}"
+            )
+        if not self.lr > 0:
+            raise ValueError(f"config lr: must be positive, got {self.lr}")
+        if not (0 <= self.b1 < 1 and 0 <= self.b2 < 1):
+            raise ValueError(f"config b1, b2: must lie in [0, 1), got {self.b1}, {self.b2}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"config lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
+        if self.pose_width <= 0:
+            raise ValueError(f"config pose_width: must be positive, got {self.pose_width}")
+
+
+def _parse(text: str, typ, key: str):
+    origin = typing.get_origin(typ)
+    try:
+        if typ is bool:
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            return text.lower() in ("true", "1")
+        if typ in (int, float, str):
+            return typ(text)
+        if origin is tuple:
+            args = typing.get_args(typ)
+            inner = args[0]
+            parts = [p for p in text.split(",") if p]
+            return tuple(_parse(p, inner, key) for p in parts)
+    except ValueError:
+        raise ValueError(f"--set {key}={text}: expected a value of type {getattr(typ, '__name__', typ)}") from None
+    raise ValueError(f"--set {key}: fields of type {typ} cannot be set from the command line")
+
+
+def override(config, assignments: list[str]):
+    """Applies ``key=value`` strings to a (nested) frozen dataclass config."""
+    for item in assignments:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set {item!r}: expected key=value")
+        config = _set(config, key.strip().split("."), text.strip(), key.strip())
+    return config
+
+
+def _set(obj, path, text, full_key):
+    fields = {f.name: f for f in dataclasses.fields(obj)}
+    name = path[0]
+    if name not in fields:
+        raise ValueError(f"--set {full_key}: unknown key {name!r}; known: {', '.join(sorted(fields))}")
+    current = getattr(obj, name)
+    if len(path) > 1:
+        if not dataclasses.is_dataclass(current):
+            raise ValueError(f"--set {full_key}: {name!r} has no sub-keys")
+        return dataclasses.replace(obj, **{name: _set(current, path[1:], text, full_key)})
+    if dataclasses.is_dataclass(current):
+        raise ValueError(f"--set {full_key}: {name!r} is a group; set one of its keys, e.g. {name}.<key>")
+    hints = typing.get_type_hints(type(obj))
+    return dataclasses.replace(obj, **{name: _parse(text, hints[name], full_key)})
+
+
+def available_configs() -> list[str]:
+    return sorted(p.stem for p in CONFIG_DIR.glob("*.py") if not p.stem.startswith("_"))
+
+
+def load_config(name_or_file: str, assignments: list[str] = ()) -> TrainConfig:
+    """Loads ``experiments/configs/<name>.py`` (or a path to such a file) and applies
+    the ``--set`` assignments."""
+    path = Path(name_or_file)
+    if path.suffix != ".py":
+        path = CONFIG_DIR / f"{name_or_file}.py"
+    if not path.is_file():
+        raise ValueError(f"--config {name_or_file}: no such config file ({path}); available: {', '.join(available_configs())}")
+    spec = importlib.util.spec_from_file_location(f"sdjax_config_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    config = getattr(module, "config", None)
+    if not isinstance(config, TrainConfig):
+        raise ValueError(f"--config {path}: the file must define `config = TrainConfig(...)`")
+    return override(config, list(assignments))
+
+
+def to_dict(config) -> dict:
+    return dataclasses.asdict(config)
+
+
+def from_dict(d: dict) -> TrainConfig:
+    """Inverse of ``to_dict`` (for the copy of the config a checkpoint holds)."""
+    def build(cls, values):
+        hints = typing.get_type_hints(cls)
+        kwargs = {}
+        for f in dataclasses.fields(cls):
+            v = values[f.name]
+            t = hints[f.name]
+            if dataclasses.is_dataclass(t):
+                v = build(t, v)
+            elif typing.get_origin(t) is tuple:
+                v = tuple(v)
+            kwargs[f.name] = v
+        return cls(**kwargs)
+
+    return build(TrainConfig, d)

@@ -1,0 +1,175 @@
+r"""The paper's depth network: DispNet with two parallel encoders (RGB and semantics).
+
+Following SfMLearner's DispNet (Zhou et al. 2017), which the paper builds on: each encoder
+is 7 stages of a stride-2 and a stride-1 convolution (14 convolutions, widths 32, 64, 128,
+256, 512, 512, 512); the decoder has 7 transposed convolutions (stride 2) and 7
+convolutions, with skip connections, and predicts disparity at 4 scales. Every
+convolution is followed by ReLU, padding ``(k - 1) // 2`` as in SfMLearner's PyTorch port.
+
+The paper (Sec. 3.4) puts two encoders side by side, one on the RGB image and one on the
+19-channel one-hot semantic map; their deepest features are concatenated into the
+decoder, and each skip connection takes both encoders' stage outputs.
+
+Kernel sizes: the paper's text says the first four are "5, 5, 7, 7"; SfMLearner's
+DispNet, which this network follows, uses 7, 7, 5, 5 (stage 1 at 7x7, stage 2 at 5x5).
+``DepthNetConfig.first_kernels`` holds them and defaults to SfMLearner's 7, 7, 5, 5.
+
+Each upsampled map is cropped to its skip connection's shape, as SfMLearner's
+``crop_like`` does, so any input size works (128x416 is not a multiple of 128).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from sdjax.data import semantics as sem
+
+ENCODER_WIDTHS = (32, 64, 128, 256, 512, 512, 512)
+DECODER_WIDTHS = (512, 512, 256, 128, 64, 32, 16)
+#: The smallest image side the network accepts (each side is halved seven times).
+MIN_SIZE = 32
+
+
+@dataclasses.dataclass(frozen=True)
+class DepthNetConfig:
+    """Architecture of the depth network."""
+
+    # Two encoders (RGB + one-hot semantics, the paper) or one (RGB only, SfMLearner's
+    # DispNetS, for baselines).
+    semantic_encoder: bool = True
+    # Channel multiplier for every layer (1.0 = the paper's widths; CPU runs use less).
+    width: float = 1.0
+    # Kernel sizes of the first four encoder convolutions (SfMLearner: 7, 7, 5, 5; the
+    # paper's text: 5, 5, 7, 7); all later ones are 3.
+    first_kernels: tuple[int, int, int, int] = (7, 7, 5, 5)
+    # Number of semantic classes (channels of the semantic encoder's input).
+    num_classes: int = sem.NUM_CLASSES
+    # Disparity from the sigmoid: "sfmlearner" (alpha * sigmoid + beta) or "monodepth2"
+    # (1 / max_depth + (1 / min_depth - 1 / max_depth) * sigmoid).
+    disp_mapping: str = "sfmlearner"
+    # SfMLearner's alpha, beta (disparity in [0.01, 10.01], depth in [0.1, 100] m).
+    alpha: float = 10.0
+    beta: float = 0.01
+    # Monodepth2's depth range.
+    min_depth: float = 0.1
+    max_depth: float = 100.0
+
+    def __post_init__(self):
+        if self.width <= 0:
+            raise ValueError(f"DepthNetConfig.width: must be positive, got {self.width}")
+        if len(self.first_kernels) != 4 or any(k < 1 or k % 2 == 0 for k in self.first_kernels):
+            raise ValueError(f"DepthNetConfig.first_kernels: expected four odd sizes, got {self.first_kernels}")
+        if self.disp_mapping not in ("sfmlearner", "monodepth2"):
+            raise ValueError(f"DepthNetConfig.disp_mapping: expected 'sfmlearner' or 'monodepth2', got {self.disp_mapping!r}")
+        if not 0 < self.min_depth < self.max_depth:
+            raise ValueError(f"DepthNetConfig: need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
+
+    def kernels(self) -> tuple[int, ...]:
+        return tuple(self.first_kernels) + (3,) * 10
+
+    def channels(self, widths) -> tuple[int, ...]:
+        return tuple(max(1, int(round(w * self.width))) for w in widths)
+
+
+def _conv(cin, cout, k, stride, rngs):
+    p = (k - 1) // 2
+    return nnx.Conv(cin, cout, (k, k), strides=(stride, stride), padding=((p, p), (p, p)), rngs=rngs)
+
+
+class Encoder(nnx.Module):
+    """7 stages of (stride-2 conv, stride-1 conv), ReLU after each; returns every stage."""
+
+    def __init__(self, cin: int, config: DepthNetConfig, *, rngs: nnx.Rngs):
+        ks, widths = config.kernels(), config.channels(ENCODER_WIDTHS)
+        layers, prev = [], cin
+        for i, c in enumerate(widths):
+            layers += [_conv(prev, c, ks[2 * i], 2, rngs), _conv(c, c, ks[2 * i + 1], 1, rngs)]
+            prev = c
+        self.layers = nnx.List(layers)
+
+    def __call__(self, x):
+        stages = []
+        for i in range(0, len(self.layers), 2):
+            x = jax.nn.relu(self.layers[i + 1](jax.nn.relu(self.layers[i](x))))
+            stages.append(x)
+        return stages
+
+
+def _crop(x, like):
+    return x[:, : like.shape[1], : like.shape[2]]
+
+
+def _up2(x, like):
+    b, h, w, c = x.shape
+    return _crop(jax.image.resize(x, (b, 2 * h, 2 * w, c), method="linear"), like)
+
+
+class DepthNet(nnx.Module):
+    """``DepthNet(config)(image, semantics)`` -> disparities at 4 scales, finest first.
+
+    Args (call):
+      image: ``[B, H, W, 3]`` RGB in [0, 1].
+      semantics: ``[B, H, W, C]`` one-hot labels (ignored, and may be None, without the
+        semantic encoder).
+
+    Returns:
+      list of 4 ``[B, h_s, w_s]`` disparities (scale ``s`` = 1/2^s of the input).
+    """
+
+    def __init__(self, config: DepthNetConfig = DepthNetConfig(), *, rngs: nnx.Rngs):
+        self.config = config
+        self.rgb = Encoder(3, config, rngs=rngs)
+        self.sem = Encoder(config.num_classes, config, rngs=rngs) if config.semantic_encoder else None
+        n_enc = 2 if config.semantic_encoder else 1
+        enc, dec = config.channels(ENCODER_WIDTHS), config.channels(DECODER_WIDTHS)
+        ups, iconvs, prev = [], [], enc[6] * n_enc
+        for i, c in enumerate(dec):
+            ups.append(nnx.ConvTranspose(prev, c, (3, 3), strides=(2, 2), padding="SAME", rngs=rngs))
+            skip = enc[5 - i] * n_enc if i < 6 else 0  # iconv1 has no encoder skip
+            extra = 1 if i >= 4 else 0  # the upsampled coarser disparity (scales 3, 2, 1)
+            iconvs.append(_conv(c + skip + extra, c, 3, 1, rngs))
+            prev = c
+        self.upconvs = nnx.List(ups)
+        self.iconvs = nnx.List(iconvs)
+        self.predict = nnx.List([_conv(c, 1, 3, 1, rngs) for c in dec[3:]])
+
+    def sigmoid_to_disparity(self, x):
+        c = self.config
+        if c.disp_mapping == "sfmlearner":
+            return c.alpha * jax.nn.sigmoid(x) + c.beta
+        lo, hi = 1.0 / c.max_depth, 1.0 / c.min_depth
+        return lo + (hi - lo) * jax.nn.sigmoid(x)
+
+    def __call__(self, image, semantics=None):
+        if image.ndim != 4 or image.shape[-1] != 3:
+            raise ValueError(f"DepthNet: argument `image` must have shape [B, H, W, 3], got shape {image.shape}")
+        if min(image.shape[1:3]) < MIN_SIZE:
+            raise ValueError(f"DepthNet: image sides must be at least {MIN_SIZE}, got {image.shape[1:3]}")
+        skips = self.rgb(image)
+        if self.sem is not None:
+            if semantics is None or semantics.shape[:3] != image.shape[:3]:
+                raise ValueError(
+                    "DepthNet: the semantic encoder needs `semantics` of shape "
+                    f"{image.shape[:3] + (self.config.num_classes,)}, got "
+                    f"{None if semantics is None else semantics.shape}"
+                )
+            skips = [jnp.concatenate(p, axis=-1) for p in zip(skips, self.sem(semantics.astype(image.dtype)))]
+        x, disps = skips[6], []
+        for i in range(7):
+            like = skips[5 - i] if i < 6 else image
+            x = _crop(jax.nn.relu(self.upconvs[i](x)), like)
+            parts = [x] + ([skips[5 - i]] if i < 6 else [])
+            if i >= 4:
+                parts.append(_up2(disps[-1][..., None], like))
+            x = jax.nn.relu(self.iconvs[i](jnp.concatenate(parts, axis=-1)))
+            if i >= 3:
+                disps.append(self.sigmoid_to_disparity(self.predict[i - 3](x))[..., 0])
+        return disps[::-1]
+
+
+def count_params(module: nnx.Module) -> int:
+    return sum(x.size for x in jax.tree.leaves(nnx.state(module, nnx.Param)))

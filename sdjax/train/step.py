@@ -1,0 +1,106 @@
+"""One training step: a pure function, jitted with buffer donation.
+
+``train_step(state, batch) -> (state, metrics)`` runs unchanged on one CPU in the tests
+and, sharded over a device mesh, on accelerators: the batch is split along its first axis
+and the parameters are replicated (``shard``); XLA inserts the gradient all-reduce.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.sharding import NamedSharding, PartitionSpec
+
+from sdjax import losses
+from sdjax.models import poses_to_T_src_tgt
+from sdjax.train.state import Model, TrainState
+
+
+class NonFiniteError(FloatingPointError):
+    """A training step produced a non-finite loss or gradient norm."""
+
+
+def forward(model: Model, params, batch):
+    """Depth of all three frames (one batched call) and the two source poses.
+
+    Returns ``(depths, T_src_tgt)``: a list of 4 ``[B, 3, h_s, w_s]`` depth maps (finest
+    first) and ``[B, 2, 4, 4]``.
+    """
+    images = batch["images"]  # [B, 3, H, W, 3]
+    B, F, H, W, _ = images.shape
+    flat = images.reshape(B * F, H, W, 3)
+    onehot = None
+    if model.config.depth.semantic_encoder:
+        onehot = jax.nn.one_hot(batch["semantics"].reshape(B * F, H, W), model.config.depth.num_classes,
+                                dtype=images.dtype)
+    disps = model.depth_net(params)(flat, onehot)
+    depths = [(1.0 / d).reshape(B, F, *d.shape[1:]) for d in disps]
+    stacked = jnp.transpose(images, (0, 2, 3, 1, 4)).reshape(B, H, W, F * 3)
+    T_src_tgt = poses_to_T_src_tgt(model.pose_net(params)(stacked))
+    return depths, T_src_tgt
+
+
+def _loss(params, model: Model, batch, key):
+    depths, T = forward(model, params, batch)
+    B = batch["images"].shape[0]
+    keys = jax.random.split(key, B)
+    objective = functools.partial(losses.objective, config=model.config.loss)
+    per_example = [d for d in depths]
+    total, terms, _ = jax.vmap(lambda im, d, T_, s, K, k: objective(im, d, T_, s, K, key=k))(
+        batch["images"], per_example, T, batch["semantics"], batch["K"], keys
+    )
+    d0 = depths[0][:, 1]
+    aux = {name: jnp.mean(v) for name, v in terms.items()}
+    aux.update(depth_mean=jnp.mean(d0), depth_min=jnp.min(d0), depth_max=jnp.max(d0),
+               pose_translation=jnp.mean(jnp.linalg.norm(T[..., :3, 3], axis=-1)))
+    return jnp.mean(total), aux
+
+
+def train_step(model: Model, state: TrainState, batch) -> tuple[TrainState, dict]:
+    """One Adam step on the paper's objective. Pure; jit it with ``make_train_step``."""
+    key = jax.random.fold_in(jax.random.wrap_key_data(state.key), state.step)
+    (loss, aux), grads = jax.value_and_grad(_loss, has_aux=True)(state.params, model, batch, key)
+    updates, opt_state = model.optimizer.update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    metrics = {"loss": loss, "grad_norm": optax.global_norm(grads), **aux}
+    return state.replace(params=params, opt_state=opt_state, step=state.step + 1), metrics
+
+
+def make_train_step(model: Model):
+    """``train_step`` bound to ``model``, jitted, the state's buffers donated."""
+    return jax.jit(functools.partial(train_step, model), donate_argnums=0)
+
+
+def mesh():
+    """A 1-D data-parallel mesh over every device (of every process).
+
+    Auto axis type: XLA propagates the shardings (batch split, parameters replicated) and
+    inserts the gradient all-reduce, so the step's code has no sharding in it.
+    """
+    return jax.make_mesh((jax.device_count(),), ("data",), axis_types=(jax.sharding.AxisType.Auto,))
+
+
+def shard(state: TrainState, batch: dict, m=None):
+    """Places the state replicated and the batch split along its first axis over ``m``."""
+    m = m or mesh()
+    replicated = NamedSharding(m, PartitionSpec())
+    data = NamedSharding(m, PartitionSpec("data"))
+    n = m.devices.size
+    B = batch["images"].shape[0]
+    if B % n:
+        raise ValueError(f"batch_size {B} must be divisible by the number of devices ({n})")
+    return jax.device_put(state, replicated), jax.device_put(batch, data)
+
+
+def check_finite(metrics: dict, step: int) -> dict:
+    """Fetches the metrics; raises ``NonFiniteError`` naming the step and the terms if the
+    loss or the gradient norm is not finite."""
+    values = {k: float(np.asarray(v)) for k, v in jax.device_get(metrics).items()}
+    if not (np.isfinite(values["loss"]) and np.isfinite(values["grad_norm"])):
+        terms = ", ".join(f"{k}={v:.4g}" for k, v in sorted(values.items()))
+        raise NonFiniteError(f"non-finite loss or gradient at step {step}: {terms}")
+    return values

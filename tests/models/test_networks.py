@@ -1,0 +1,93 @@
+"""The depth and pose networks: shapes at several sizes, parameter counts, conventions."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import nnx
+
+from sdjax import geometry as G
+from sdjax.models import DepthNet, DepthNetConfig, PoseNet, count_params, poses_to_T_src_tgt
+
+
+def _abstract(cfg):
+    return nnx.eval_shape(lambda: DepthNet(cfg, rngs=nnx.Rngs(0)))
+
+
+def test_one_encoder_width_one_is_sfmlearners_dispnets():
+    assert count_params(_abstract(DepthNetConfig(semantic_encoder=False))) == 31_596_900
+
+
+def test_dual_encoder_adds_a_semantic_encoder_and_wider_skips():
+    single = count_params(_abstract(DepthNetConfig(semantic_encoder=False)))
+    dual = count_params(_abstract(DepthNetConfig()))
+    # The semantic encoder (19 input channels) ...
+    enc_rgb = sum(ci * co * k * k + co for ci, co, k in
+                  zip([3, 32, 32, 64, 64, 128, 128, 256, 256, 512, 512, 512, 512, 512],
+                      [32, 32, 64, 64, 128, 128, 256, 256, 512, 512, 512, 512, 512, 512],
+                      [7, 7, 5, 5] + [3] * 10))
+    enc_sem = enc_rgb + (19 - 3) * 32 * 7 * 7
+    # ... and the decoder layers that read both encoders' features.
+    wider = 512 * 512 * 9 + sum(9 * c * o for c, o in [(512, 512), (512, 512), (256, 256), (128, 128), (64, 64), (32, 32)])
+    assert dual == single + enc_sem + wider
+
+
+@pytest.mark.parametrize("size", [(128, 416), (256, 832), (64, 192), (96, 320), (33, 47)])
+def test_shapes_at_any_size(size):
+    h, w = size
+    net = DepthNet(DepthNetConfig(width=0.125), rngs=nnx.Rngs(0))
+    disps = jax.eval_shape(lambda x, s: net(x, s), jnp.zeros((2, h, w, 3)), jnp.zeros((2, h, w, 19)))
+    expected = [(2, h, w)]
+    for _ in range(3):
+        expected.append((2, -(-expected[-1][1] // 2), -(-expected[-1][2] // 2)))
+    assert [d.shape for d in disps] == expected
+    pose = PoseNet(0.25, rngs=nnx.Rngs(0))
+    assert jax.eval_shape(pose, jnp.zeros((2, h, w, 9))).shape == (2, 2, 6)
+
+
+def test_full_width_shapes_at_the_papers_resolution():
+    net = nnx.eval_shape(lambda: DepthNet(DepthNetConfig(), rngs=nnx.Rngs(0)))
+    graph, state = nnx.split(net)
+    out = jax.eval_shape(lambda st, x, s: nnx.merge(graph, st)(x, s), state,
+                         jax.ShapeDtypeStruct((4, 256, 832, 3), jnp.float32), jax.ShapeDtypeStruct((4, 256, 832, 19), jnp.float32))
+    assert [o.shape for o in out] == [(4, 256, 832), (4, 128, 416), (4, 64, 208), (4, 32, 104)]
+
+
+@pytest.mark.parametrize("mapping,lo,hi", [("sfmlearner", 0.01, 10.01), ("monodepth2", 0.01, 10.0)])
+def test_disparity_range(mapping, lo, hi):
+    net = DepthNet(DepthNetConfig(width=0.125, disp_mapping=mapping, semantic_encoder=False), rngs=nnx.Rngs(1))
+    for extreme in (-1e4, 1e4):
+        d = np.asarray(net.sigmoid_to_disparity(jnp.asarray(extreme)))
+        assert lo - 1e-6 <= d <= hi + 1e-6
+    disps = net(jnp.asarray(np.random.default_rng(0).uniform(size=(1, 40, 64, 3)), jnp.float32))
+    assert all(np.all((np.asarray(d) >= lo) & (np.asarray(d) <= hi)) for d in disps)
+
+
+def test_semantics_change_the_dual_networks_output_but_not_the_rgb_one():
+    x = jnp.asarray(np.random.default_rng(0).uniform(size=(1, 40, 64, 3)), jnp.float32)
+    s1 = jax.nn.one_hot(jnp.zeros((1, 40, 64), jnp.int32), 19)
+    s2 = jax.nn.one_hot(jnp.full((1, 40, 64), 13), 19)
+    dual = DepthNet(DepthNetConfig(width=0.125), rngs=nnx.Rngs(0))
+    assert not np.allclose(dual(x, s1)[0], dual(x, s2)[0])
+    rgb = DepthNet(DepthNetConfig(width=0.125, semantic_encoder=False), rngs=nnx.Rngs(0))
+    np.testing.assert_array_equal(rgb(x, s1)[0], rgb(x, None)[0])
+
+
+def test_pose_direction_convention():
+    # Pose vectors p01 (T_0_1) and p12 (T_1_2): the sources' T_src_tgt are T_0_1 and T_1_2^-1.
+    p = np.array([[0.1, 0.0, 0.5, 0.0, 0.02, 0.0], [0.0, 0.1, 0.4, 0.01, 0.0, 0.0]], np.float32)
+    T = np.asarray(poses_to_T_src_tgt(p))
+    np.testing.assert_allclose(T[0], G.pose_vec_to_mat(p[0]), atol=1e-6)
+    np.testing.assert_allclose(T[1] @ np.asarray(G.pose_vec_to_mat(p[1])), np.eye(4), atol=1e-6)
+
+
+def test_bad_inputs_and_config():
+    net = DepthNet(DepthNetConfig(width=0.125), rngs=nnx.Rngs(0))
+    with pytest.raises(ValueError, match="needs `semantics`"):
+        net(jnp.zeros((1, 40, 64, 3)))
+    with pytest.raises(ValueError, match="at least 32"):
+        net(jnp.zeros((1, 16, 64, 3)), jnp.zeros((1, 16, 64, 19)))
+    with pytest.raises(ValueError, match="first_kernels"):
+        DepthNetConfig(first_kernels=(7, 7, 5))
+    with pytest.raises(ValueError, match="disp_mapping"):
+        DepthNetConfig(disp_mapping="linear")

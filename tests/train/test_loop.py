@@ -1,0 +1,149 @@
+"""The loop and CLI: outputs, exact resume after SIGKILL, damaged checkpoints, NaN stop, bad configs."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from sdjax.config import load_config, override
+from sdjax.data.pipeline import SyntheticSource
+from sdjax.train import Checkpoints, NonFiniteError, create, train
+from tests.train.tiny import CONFIG_FILE, TINY
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _cli(workdir, config_file, *extra):
+    return [sys.executable, "-m", "sdjax", "train", "--config", str(config_file), "--workdir", str(workdir),
+            "--no-progress", *extra]
+
+
+def _final_params(workdir):
+    model, like = create(TINY)
+    ckpt = Checkpoints(Path(workdir) / "checkpoints", TINY)
+    state, meta = ckpt.restore(max(ckpt.steps()), like)
+    ckpt.close()
+    return int(state.step), meta, jax.tree.map(np.asarray, state.params)
+
+
+def test_resume_after_sigkill_is_exact(tmp_path):
+    config_file = tmp_path / "tiny.py"
+    config_file.write_text(CONFIG_FILE)
+    env = dict(os.environ, JAX_ENABLE_X64="0")
+    full = subprocess.run(_cli(tmp_path / "full", config_file), cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert full.returncode == 0, full.stderr[-2000:]
+    # Kill the second run with SIGKILL soon after step 9: checkpoint 4 is complete, 8 may
+    # still be in the middle of its (asynchronous) save.
+    killed = subprocess.Popen(_cli(tmp_path / "killed", config_file), cwd=ROOT, env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = tmp_path / "killed" / "metrics.jsonl"
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        lines = log.read_text().splitlines() if log.exists() else []
+        if lines and json.loads(lines[-1])["step"] >= 9:
+            killed.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.02)
+    killed.wait(timeout=60)
+    assert killed.returncode == -signal.SIGKILL
+    ckpt = Checkpoints(tmp_path / "killed" / "checkpoints", TINY)
+    steps_at_kill = ckpt.steps()
+    ckpt.close()
+    assert 4 in steps_at_kill and max(steps_at_kill) < 12
+    resumed = subprocess.run(_cli(tmp_path / "killed", config_file), cwd=ROOT, env=env, capture_output=True,
+                             text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    step_a, meta, params_a = _final_params(tmp_path / "full")
+    step_b, _, params_b = _final_params(tmp_path / "killed")
+    assert step_a == step_b == 12 and meta["data_position"] == 12
+    for a, b in zip(jax.tree.leaves(params_a), jax.tree.leaves(params_b)):
+        np.testing.assert_array_equal(a, b)  # bit-identical on CPU
+    steps = [json.loads(x)["step"] for x in (tmp_path / "killed" / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, 13))  # lines past the resumed checkpoint were dropped, none repeated
+    # The run's other outputs.
+    assert list((tmp_path / "full" / "tensorboard").glob("events.out.tfevents.*"))
+    assert (tmp_path / "full" / "images" / "depth_0000012.png").exists()
+    assert json.loads((tmp_path / "full" / "config.json").read_text())["steps"] == 12
+
+
+def test_damaged_latest_checkpoint_falls_back_with_a_warning(tmp_path):
+    _, state = create(TINY)
+    ckpt = Checkpoints(tmp_path, TINY)
+    for step in (1, 2):
+        ckpt.save(state.replace(step=np.int32(step)), force=True)
+    ckpt.wait()
+    ckpt.close()
+    for f in (tmp_path / "2" / "state").rglob("*"):
+        if f.is_file():
+            f.write_bytes(b"garbage")
+    (tmp_path / "3.orbax-checkpoint-tmp-12345").mkdir()  # a save that never finished
+    ckpt = Checkpoints(tmp_path, TINY)
+    with pytest.warns(UserWarning, match="could not be restored"):
+        restored, meta = ckpt.restore_latest(state)
+    ckpt.close()
+    assert int(restored.step) == 1 and meta["step"] == 1
+
+
+class _PoisonedSource:
+    def __init__(self, inner, at):
+        self.inner, self.at = inner, at
+
+    def batch(self, step, batch_size):
+        b = self.inner.batch(step, batch_size)
+        if step == self.at:
+            b["images"] = np.full_like(b["images"], np.nan)
+        return b
+
+
+def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
+    d = TINY.data
+    source = SyntheticSource(seed=0, drives=d.train_drives, frames=d.frames_per_drive, height=TINY.height,
+                             width=TINY.width, semantic_noise=d.semantic_noise)
+    with pytest.raises(NonFiniteError, match=r"at step 6: .*loss=nan"):
+        train(dataclasses.replace(TINY, steps=8), tmp_path, show_progress=False, source=_PoisonedSource(source, 5))
+    ckpt = Checkpoints(tmp_path / "checkpoints", TINY)
+    assert ckpt.steps() == [4]
+    ckpt.close()
+
+
+@pytest.mark.parametrize("assignment,match", [
+    ("stepz=3", "unknown key 'stepz'"),
+    ("lr=-1e-3", "config lr: must be positive"),
+    ("height=16", "need at least 32 x 32"),
+    ("depth.width=abc", "depth.width=abc: expected a value of type float"),
+    ("loss.terms=img,flow", "ObjectiveConfig.terms"),
+    ("depth=3", "is a group"),
+])
+def test_bad_config_values_are_named_before_anything_compiles(assignment, match):
+    with pytest.raises(ValueError, match=match):
+        load_config("synthetic_small", [assignment])
+
+
+def test_set_parses_nested_and_tuple_fields():
+    cfg = override(TINY, ["loss.terms=img,smooth", "depth.semantic_encoder=false", "steps=7", "data.semantic_noise=0"])
+    assert cfg.loss.terms == ("img", "smooth") and not cfg.depth.semantic_encoder and cfg.steps == 7
+    for name in ("synthetic_small", "kitti_eigen", "kitti_odom"):
+        c = load_config(name)
+        assert c.steps > 0 and c.batch_size > 0 and c.checkpoint_every > 0 and c.log_every > 0
+    paper = load_config("kitti_eigen")
+    assert (paper.height, paper.width, paper.batch_size, paper.lr, paper.b1, paper.b2) == (256, 832, 4, 2e-4, 0.9, 0.99)
+    assert (paper.loss.w_img, paper.loss.w_ss, paper.loss.w_3d, paper.loss.w_road, paper.loss.w_smooth) == (1, 0.1, 0.1, 0.1, 0.001)
+    assert load_config("kitti_odom").data.split == "odom"
+
+
+def test_cli_reports_bad_config_and_unknown_names(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "sdjax", "train", "--config", "nope", "--workdir", str(tmp_path)],
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 2 and "no such config file" in out.stderr and "synthetic_small" in out.stderr
+    out = subprocess.run([sys.executable, "-m", "sdjax", "train", "--config", "synthetic_small", "--workdir",
+                          str(tmp_path), "--set", "lr=-1"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 2 and "config lr: must be positive" in out.stderr

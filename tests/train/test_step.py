@@ -1,0 +1,89 @@
+"""The pure train step: it runs, it changes the parameters, sharding changes nothing, NaN guard."""
+
+import functools
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+from sdjax.data.pipeline import SyntheticSource
+from sdjax.train import NonFiniteError, check_finite, create, make_train_step, shard
+from tests.train.tiny import TINY
+
+
+@functools.lru_cache(maxsize=None)
+def _setup():
+    model, state = create(TINY)
+    d = TINY.data
+    source = SyntheticSource(seed=0, drives=d.train_drives, frames=d.frames_per_drive, height=TINY.height,
+                             width=TINY.width, semantic_noise=d.semantic_noise)
+    return model, make_train_step(model), source
+
+
+def test_one_step_runs_changes_params_and_reports_finite_metrics():
+    model, step, source = _setup()
+    _, state = create(TINY)
+    before = jax.tree.map(np.array, state.params)
+    state, metrics = step(*shard(state, source.batch(0, TINY.batch_size)))
+    values = check_finite(metrics, 1)
+    assert int(state.step) == 1
+    for name in ("loss", "img", "ss", "ss_exact", "3d", "road", "road_exact", "smooth", "grad_norm", "depth_mean"):
+        assert np.isfinite(values[name]), name
+    assert values["grad_norm"] > 0
+    changed = jax.tree.map(lambda a, b: not np.array_equal(a, np.asarray(b)), before, state.params)
+    assert all(jax.tree.leaves(changed))
+
+
+def test_nan_guard_fires_on_a_poisoned_batch():
+    model, step, source = _setup()
+    _, state = create(TINY)
+    batch = source.batch(0, TINY.batch_size)
+    batch["images"] = batch["images"].copy()
+    batch["images"][0, 1, 5, 5] = np.nan
+    state, metrics = step(*shard(state, batch))
+    with pytest.raises(NonFiniteError, match=r"at step 7: .*loss=nan"):
+        check_finite(metrics, 7)
+
+
+def test_batch_is_a_pure_function_of_the_step():
+    _, _, source = _setup()
+    a, b = source.batch(5, 2), source.batch(5, 2)
+    np.testing.assert_array_equal(a["images"], b["images"])
+    assert not np.array_equal(source.batch(6, 2)["images"], a["images"])
+
+
+SHARDED = textwrap.dedent('''
+    import json, jax, numpy as np
+    from sdjax.data.pipeline import SyntheticSource
+    from sdjax.train import create, make_train_step, shard
+    from tests.train.tiny import TINY
+    assert jax.device_count() == 2, jax.devices()
+    model, _ = create(TINY)
+    step = make_train_step(model)
+    src = SyntheticSource(seed=0, drives=2, frames=8, height=TINY.height, width=TINY.width, semantic_noise=0.5)
+    out = {}
+    for name, devices in (("one", jax.devices()[:1]), ("two", jax.devices())):
+        mesh = jax.make_mesh((len(devices),), ("data",), devices=devices, axis_types=(jax.sharding.AxisType.Auto,))
+        _, state = create(TINY)
+        state, metrics = step(*shard(state, src.batch(0, TINY.batch_size), mesh))
+        out[name] = {"loss": float(metrics["loss"]),
+                     "params": [np.asarray(x).ravel()[:50].tolist() for x in jax.tree.leaves(state.params)]}
+        out[name]["sharded"] = str(jax.tree.leaves(state.params)[0].sharding)
+    print(json.dumps(out))
+''')
+
+
+def test_two_devices_give_the_single_device_result():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_ENABLE_X64="0")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    out = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, cwd=root, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    np.testing.assert_allclose(res["two"]["loss"], res["one"]["loss"], rtol=1e-5)
+    for a, b in zip(res["one"]["params"], res["two"]["params"]):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
