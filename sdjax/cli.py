@@ -65,6 +65,12 @@ def _train(args: argparse.Namespace) -> int:
     from sdjax.train import Interrupted, NonFiniteError, train
 
     config = load_config(args.config, args.set)
+    if args.distributed:
+        import jax
+
+        # Coordinator, process count and index from the cluster environment (SLURM, TPU
+        # pods, or JAX_COORDINATOR_ADDRESS / JAX_NUM_PROCESSES / JAX_PROCESS_ID).
+        jax.distributed.initialize()
     try:
         last = train(config, args.workdir, show_progress=not args.no_progress)
     except Interrupted as e:
@@ -129,6 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config field, e.g. --set steps=100 --set depth.width=0.5 (repeatable)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.add_argument("--distributed", action="store_true",
+                    help="multi-host: call jax.distributed.initialize() first; each process feeds its slice of the batch")
     tr.set_defaults(func=_train)
     return parser
 

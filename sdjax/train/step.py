@@ -66,7 +66,7 @@ def train_step(model: Model, state: TrainState, batch) -> tuple[TrainState, dict
     (loss, aux), grads = jax.value_and_grad(_loss, has_aux=True)(state.params, model, batch, key)
     updates, opt_state = model.optimizer.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
-    metrics = {"loss": loss, "grad_norm": optax.global_norm(grads), **aux}
+    metrics = {"loss": loss, "grad_norm": optax.tree.norm(grads), **aux}
     return state.replace(params=params, opt_state=opt_state, step=state.step + 1), metrics
 
 
@@ -85,7 +85,12 @@ def mesh():
 
 
 def shard(state: TrainState, batch: dict, m=None):
-    """Places the state replicated and the batch split along its first axis over ``m``."""
+    """Places the state replicated and the batch split along its first axis over ``m``.
+
+    ``batch`` is the global batch. With several processes (multi-host, after
+    ``jax.distributed.initialize()``), each process contributes only its own slice of it,
+    ``process_index``-th of ``process_count``, as process-local data of the global array.
+    """
     m = m or mesh()
     replicated = NamedSharding(m, PartitionSpec())
     data = NamedSharding(m, PartitionSpec("data"))
@@ -93,6 +98,13 @@ def shard(state: TrainState, batch: dict, m=None):
     B = batch["images"].shape[0]
     if B % n:
         raise ValueError(f"batch_size {B} must be divisible by the number of devices ({n})")
+    if jax.process_count() > 1:
+        per = B // jax.process_count()
+        lo = jax.process_index() * per
+        local = {k: np.asarray(v)[lo : lo + per] for k, v in batch.items()}
+        return jax.device_put(state, replicated), {
+            k: jax.make_array_from_process_local_data(data, v) for k, v in local.items()
+        }
     return jax.device_put(state, replicated), jax.device_put(batch, data)
 
 

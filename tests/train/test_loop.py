@@ -147,3 +147,26 @@ def test_cli_reports_bad_config_and_unknown_names(tmp_path):
     out = subprocess.run([sys.executable, "-m", "sdjax", "train", "--config", "synthetic_small", "--workdir",
                           str(tmp_path), "--set", "lr=-1"], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 2 and "config lr: must be positive" in out.stderr
+
+
+def test_ctrl_c_saves_a_checkpoint_and_exits(tmp_path):
+    config_file = tmp_path / "tiny.py"
+    config_file.write_text(CONFIG_FILE)
+    run = subprocess.Popen(_cli(tmp_path / "run", config_file), cwd=ROOT, env=dict(os.environ, JAX_ENABLE_X64="0"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = tmp_path / "run" / "metrics.jsonl"
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        lines = log.read_text().splitlines() if log.exists() else []
+        if lines and json.loads(lines[-1])["step"] >= 2:
+            run.send_signal(signal.SIGINT)
+            break
+        time.sleep(0.02)
+    _, err = run.communicate(timeout=120)
+    assert run.returncode == 130, err[-2000:]
+    assert "interrupted at step" in err and "checkpoint saved" in err
+    ckpt = Checkpoints(tmp_path / "run" / "checkpoints", TINY)
+    steps = ckpt.steps()
+    ckpt.close()
+    last_logged = json.loads(log.read_text().splitlines()[-1])["step"]
+    assert steps and max(steps) == last_logged < 12
