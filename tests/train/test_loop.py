@@ -26,6 +26,18 @@ def _cli(workdir, config_file, *extra):
             "--no-progress", *extra]
 
 
+def _signal_after_step(proc, log, step, sig):
+    """Sends ``sig`` to ``proc`` once its metrics log reaches ``step``."""
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        lines = log.read_text().splitlines() if log.exists() else []
+        if lines and json.loads(lines[-1])["step"] >= step:
+            proc.send_signal(sig)
+            return
+        time.sleep(0.02)
+    raise TimeoutError(f"{log} never reached step {step}")
+
+
 def _final_params(workdir):
     model, like = create(TINY)
     ckpt = Checkpoints(Path(workdir) / "checkpoints", TINY)
@@ -45,14 +57,7 @@ def test_resume_after_sigkill_is_exact(tmp_path):
     # still be in the middle of its (asynchronous) save.
     killed = subprocess.Popen(_cli(tmp_path / "killed", config_file), cwd=ROOT, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    log = tmp_path / "killed" / "metrics.jsonl"
-    deadline = time.time() + 600
-    while time.time() < deadline:
-        lines = log.read_text().splitlines() if log.exists() else []
-        if lines and json.loads(lines[-1])["step"] >= 9:
-            killed.send_signal(signal.SIGKILL)
-            break
-        time.sleep(0.02)
+    _signal_after_step(killed, tmp_path / "killed" / "metrics.jsonl", 9, signal.SIGKILL)
     killed.wait(timeout=60)
     assert killed.returncode == -signal.SIGKILL
     ckpt = Checkpoints(tmp_path / "killed" / "checkpoints", TINY)
@@ -155,13 +160,7 @@ def test_ctrl_c_saves_a_checkpoint_and_exits(tmp_path):
     run = subprocess.Popen(_cli(tmp_path / "run", config_file), cwd=ROOT, env=dict(os.environ, JAX_ENABLE_X64="0"),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "run" / "metrics.jsonl"
-    deadline = time.time() + 600
-    while time.time() < deadline:
-        lines = log.read_text().splitlines() if log.exists() else []
-        if lines and json.loads(lines[-1])["step"] >= 2:
-            run.send_signal(signal.SIGINT)
-            break
-        time.sleep(0.02)
+    _signal_after_step(run, log, 2, signal.SIGINT)
     _, err = run.communicate(timeout=120)
     assert run.returncode == 130, err[-2000:]
     assert "interrupted at step" in err and "checkpoint saved" in err
