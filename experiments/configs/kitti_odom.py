@@ -9,7 +9,5 @@ import dataclasses
 
 from sdjax.config import load_config
 
-config = dataclasses.replace(
-    load_config("kitti_eigen"),
-    data=dataclasses.replace(load_config("kitti_eigen").data, split="odom"),
-)
+_eigen = load_config("kitti_eigen")
+config = dataclasses.replace(_eigen, data=dataclasses.replace(_eigen.data, split="odom"))

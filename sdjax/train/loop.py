@@ -32,7 +32,7 @@ from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.data.pipeline import SyntheticSource
 from sdjax.train.checkpoint import Checkpoints
 from sdjax.train.state import Model, create
-from sdjax.train.step import check_finite, make_train_step, mesh, shard
+from sdjax.train.step import check_finite, make_train_step, mesh, predict_disparities, shard
 
 
 class Interrupted(KeyboardInterrupt):
@@ -62,9 +62,7 @@ def _predict_jit(model: Model):
     key = id(model)
     if key not in _PREDICTORS:
         def run(params, images, semantics):
-            onehot = jax.nn.one_hot(semantics, model.config.depth.num_classes, dtype=images.dtype)
-            disp = model.depth_net(params)(images, onehot if model.config.depth.semantic_encoder else None)[0]
-            return 1.0 / disp
+            return 1.0 / predict_disparities(model, params, images, semantics)[0]
 
         _PREDICTORS[key] = (model, jax.jit(run))
     return _PREDICTORS[key][1]

@@ -24,6 +24,15 @@ class NonFiniteError(FloatingPointError):
     """A training step produced a non-finite loss or gradient norm."""
 
 
+def predict_disparities(model: Model, params, images, semantics):
+    """The depth network on ``[N, H, W, 3]`` images with ``[N, H, W]`` integer labels
+    (one-hot encoded here; ignored by the RGB-only network): 4 disparity maps."""
+    onehot = None
+    if model.config.depth.semantic_encoder:
+        onehot = jax.nn.one_hot(semantics, model.config.depth.num_classes, dtype=images.dtype)
+    return model.depth_net(params)(images, onehot)
+
+
 def forward(model: Model, params, batch):
     """Depth of all three frames (one batched call) and the two source poses.
 
@@ -32,12 +41,7 @@ def forward(model: Model, params, batch):
     """
     images = batch["images"]  # [B, 3, H, W, 3]
     B, F, H, W, _ = images.shape
-    flat = images.reshape(B * F, H, W, 3)
-    onehot = None
-    if model.config.depth.semantic_encoder:
-        onehot = jax.nn.one_hot(batch["semantics"].reshape(B * F, H, W), model.config.depth.num_classes,
-                                dtype=images.dtype)
-    disps = model.depth_net(params)(flat, onehot)
+    disps = predict_disparities(model, params, images.reshape(B * F, H, W, 3), batch["semantics"].reshape(B * F, H, W))
     depths = [(1.0 / d).reshape(B, F, *d.shape[1:]) for d in disps]
     stacked = jnp.transpose(images, (0, 2, 3, 1, 4)).reshape(B, H, W, F * 3)
     T_src_tgt = poses_to_T_src_tgt(model.pose_net(params)(stacked))
@@ -49,9 +53,8 @@ def _loss(params, model: Model, batch, key):
     B = batch["images"].shape[0]
     keys = jax.random.split(key, B)
     objective = functools.partial(losses.objective, config=model.config.loss)
-    per_example = [d for d in depths]
     total, terms, _ = jax.vmap(lambda im, d, T_, s, K, k: objective(im, d, T_, s, K, key=k))(
-        batch["images"], per_example, T, batch["semantics"], batch["K"], keys
+        batch["images"], depths, T, batch["semantics"], batch["K"], keys
     )
     d0 = depths[0][:, 1]
     aux = {name: jnp.mean(v) for name, v in terms.items()}

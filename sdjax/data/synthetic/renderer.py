@@ -311,7 +311,6 @@ def gather_prims(world: W.World, frame: int, position=None, *, cull_behind: bool
     pos = world.T_w_c[frame, :3, 3] if position is None else np.asarray(position)
 
     def nearest(arrays, n, dist):
-        m = len(dist)
         idx = np.argsort(dist)[:n]
         out = {k: v[idx] for k, v in arrays.items()}
         pad = n - len(idx)
@@ -321,7 +320,7 @@ def gather_prims(world: W.World, frame: int, position=None, *, cull_behind: bool
                 if k == "centre":
                     filler[:] = 1e6
                 out[k] = np.concatenate([v, filler])
-        return out, m
+        return out
 
     # Nearest first; a primitive wholly behind the camera is pushed to the back of the
     # queue. The box budget is the caster's cost: far objects past it are dropped.
@@ -331,7 +330,7 @@ def gather_prims(world: W.World, frame: int, position=None, *, cull_behind: bool
     d_box = np.linalg.norm(bx["centre"] - pos, axis=1) - radius
     if cull_behind:
         d_box = np.where((bx["centre"] - pos) @ fwd_c < -radius, d_box + 1e4, d_box)
-    boxes, _ = nearest({**bx, "dynamic": np.zeros(len(d_box), bool)}, MAX_BOXES - world.cars["centre"].shape[1], d_box)
+    boxes = nearest({**bx, "dynamic": np.zeros(len(d_box), bool)}, MAX_BOXES - world.cars["centre"].shape[1], d_box)
     cars = world.cars
     moving = {"centre": cars["centre"][frame], "yaw": cars["yaw"][frame], "half": cars["half"], "label": cars["label"],
               "material": cars["material"], "colour": cars["colour"], "dynamic": np.ones(len(cars["label"]), bool)}
@@ -340,7 +339,7 @@ def gather_prims(world: W.World, frame: int, position=None, *, cull_behind: bool
     d_sph = np.linalg.norm(sp["centre"] - pos, axis=1) - sp["radius"]
     if cull_behind:
         d_sph = np.where((sp["centre"] - pos) @ fwd_c < -sp["radius"], d_sph + 1e4, d_sph)
-    spheres, _ = nearest(sp, MAX_SPHERES, d_sph)
+    spheres = nearest(sp, MAX_SPHERES, d_sph)
     spheres["radius"] = np.where(spheres["centre"][:, 0] > 1e5, 0.0, spheres["radius"]).astype(np.float32)
     # Every other path sample (1 m apart), from 40 m behind the camera to 150 m ahead;
     # the lateral offset is measured against the local direction, so it stays exact.
