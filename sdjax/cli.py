@@ -85,6 +85,43 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _kitti_export_gt(args: argparse.Namespace) -> int:
+    from sdjax.data.kitti import KittiRaw, export_gt_depths, read_split
+
+    lines = read_split(args.split, "test")
+    out = export_gt_depths(KittiRaw(args.root), lines, args.out, depth=args.depth, pixel=args.pixel,
+                           show_progress=not args.no_progress)
+    print(f"wrote {len(lines)} ground-truth depth maps to {out}")
+    return 0
+
+
+def _kitti_convert_labels(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import cv2
+    from tqdm.auto import tqdm
+
+    from sdjax.data.semantics import labelids_to_trainids
+
+    src, dst = Path(args.input), Path(args.out)
+    files = sorted(p for p in src.rglob("*.png")) if src.is_dir() else []
+    if not files:
+        raise ValueError(f"--input {src}: no .png label maps found")
+    for path in tqdm(files, desc="convert labels", unit="map", disable=args.no_progress):
+        labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if labels is None or labels.ndim != 2:
+            raise ValueError(f"{path}: expected a single-channel label map of Cityscapes labelIds")
+        try:
+            train = labelids_to_trainids(labels)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+        target = dst / path.relative_to(src)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(target), train)
+    print(f"wrote {len(files)} trainId maps under {dst}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sdjax",
@@ -123,6 +160,36 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--no-lidar", action="store_true", help="skip the velodyne_points scans")
     ex.add_argument("--no-odometry", action="store_true", help="skip the odometry layout")
     ex.set_defaults(func=_synth_export)
+
+    kitti = sub.add_parser("kitti", help="KITTI data tools (ground truth, semantic maps)")
+    kitti_sub = kitti.add_subparsers(dest="kitti_command", metavar="COMMAND", required=True)
+    gt = kitti_sub.add_parser(
+        "export-gt",
+        help="LiDAR ground-truth depth of a test split, like monodepth2's export_gt_depth.py",
+        description="Projects the velodyne scan of every line of a split into camera 2 and saves the sparse "
+        "depth maps, in the split's order, as OUT (npz: `data`, one map per line, and `files`).",
+    )
+    gt.add_argument("--root", required=True, help="KITTI raw folder (holding <date>/<date>_drive_<id>_sync)")
+    gt.add_argument("--split", required=True,
+                    help="a split name in the package (eigen, eigen_benchmark) or a split file in monodepth2's format")
+    gt.add_argument("--out", required=True, help="output .npz, e.g. gt_depths.npz")
+    gt.add_argument("--depth", choices=("lidar_x", "camera_z"), default="lidar_x",
+                    help="lidar_x: the LiDAR's forward distance, as monodepth2 and SfMLearner store it (default); "
+                    "camera_z: depth along the camera's optical axis")
+    gt.add_argument("--pixel", choices=("kitti", "centre"), default="kitti",
+                    help="kitti: round(u) - 1 as monodepth2 (default); centre: round(u)")
+    gt.add_argument("--no-progress", action="store_true", help="no progress bar")
+    gt.set_defaults(func=_kitti_export_gt)
+    conv = kitti_sub.add_parser(
+        "convert-labels",
+        help="convert Cityscapes labelId maps to the trainId maps the pipeline reads",
+        description="Reads every .png under INPUT (Cityscapes labelIds 0..33, e.g. *_labelIds.png) and writes "
+        "the same tree under OUT with trainIds (0..18, 255 = ignore).",
+    )
+    conv.add_argument("--input", required=True, help="folder of labelId PNGs")
+    conv.add_argument("--out", required=True, help="output folder")
+    conv.add_argument("--no-progress", action="store_true", help="no progress bar")
+    conv.set_defaults(func=_kitti_convert_labels)
 
     tr = sub.add_parser(
         "train",

@@ -24,7 +24,7 @@ CONFIG_DIR = Path(__file__).resolve().parent.parent / "experiments" / "configs"
 class DataConfig:
     """Where the training snippets come from."""
 
-    # "synthetic" (the built-in world) or "kitti" (needs the KITTI reader, issue 6).
+    # "synthetic" (the built-in world) or "kitti" (KITTI on disk, see docs/kitti.md).
     source: str = "synthetic"
     # Synthetic world: number of training drives, frames per drive, label-noise strength.
     train_drives: int = 4
@@ -32,9 +32,28 @@ class DataConfig:
     semantic_noise: float = 0.5
     # Held-out synthetic drives for the evaluation at the end of a run.
     eval_drives: int = 1
-    # KITTI: dataset root and split name (used once the KITTI pipeline exists).
+    # KITTI: the dataset folder, its layout ("raw": <date>/<drive>_sync/...; "odometry":
+    # sequences/NN/...), and the split: a name in the package (eigen_zhou, odom, ...), a
+    # split folder or a split file; its train_files.txt is used.
     root: str = ""
+    layout: str = "raw"
     split: str = "eigen_zhou"
+    # Where the precomputed semantic maps are, relative to a drive folder, with {camera}
+    # and {frame}; "" = semantic_02/data/{frame:010d}.png (raw), semantic_2/{frame:06d}.png
+    # (odometry).
+    semantic_pattern: str = ""
+    # Also drop SfMLearner's static frames (eigen_zhou already excludes them).
+    exclude_static: bool = False
+    # Monodepth2's augmentation, each with probability 1/2 per snippet: horizontal flip
+    # (images, semantics and K), colour jitter of the network inputs.
+    flip: bool = True
+    color_jitter: bool = True
+    # Decoding threads and batches loaded ahead of the step.
+    workers: int = 4
+    prefetch: int = 2
+    # "raise": stop at the first unreadable file; "skip": skip such snippets, count them
+    # and report the count at the end of the run.
+    on_error: str = "raise"
 
     def __post_init__(self):
         if self.source not in ("synthetic", "kitti"):
@@ -44,6 +63,13 @@ class DataConfig:
                 raise ValueError(f"config data.{name}: too small, got {getattr(self, name)}")
         if self.semantic_noise < 0:
             raise ValueError(f"config data.semantic_noise: must be >= 0, got {self.semantic_noise}")
+        if self.layout not in ("raw", "odometry"):
+            raise ValueError(f"config data.layout: expected 'raw' or 'odometry', got {self.layout!r}")
+        if self.on_error not in ("raise", "skip"):
+            raise ValueError(f"config data.on_error: expected 'raise' or 'skip', got {self.on_error!r}")
+        for name in ("workers", "prefetch"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"config data.{name}: must be at least 1, got {getattr(self, name)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,6 +200,8 @@ def from_dict(d: dict) -> TrainConfig:
         hints = typing.get_type_hints(cls)
         kwargs = {}
         for f in dataclasses.fields(cls):
+            if f.name not in values:  # a field added after the checkpoint was written
+                continue
             v = values[f.name]
             t = hints[f.name]
             if dataclasses.is_dataclass(t):

@@ -29,3 +29,31 @@ def colorize(labels):
     lut = np.zeros((256, 3), np.uint8)
     lut[: len(PALETTE)] = PALETTE
     return lut[np.asarray(labels).astype(np.uint8)]
+
+
+#: Cityscapes labelId (0..33) -> trainId, from cityscapesScripts' ``labels.py``: the 19
+#: evaluated classes keep their trainIds, everything else (void, parking, rail track,
+#: guard rail, bridge, tunnel, polegroup, caravan, trailer) is ``IGNORE``.
+LABELID_TO_TRAINID = (
+    IGNORE, IGNORE, IGNORE, IGNORE, IGNORE, IGNORE, IGNORE, ROAD, SIDEWALK, IGNORE, IGNORE, BUILDING, WALL,
+    FENCE, IGNORE, IGNORE, IGNORE, POLE, IGNORE, TRAFFIC_LIGHT, TRAFFIC_SIGN, VEGETATION, TERRAIN, SKY, PERSON,
+    RIDER, CAR, TRUCK, BUS, IGNORE, IGNORE, 16, 17, 18,
+)
+
+
+def labelids_to_trainids(labels):
+    """``[H, W]`` Cityscapes labelIds (0..33) -> uint8 trainIds (0..18, 255 = ignore).
+
+    Raises ``ValueError`` for values that are not labelIds (the license-plate id -1
+    is stored by some tools as 255 and maps to ignore).
+    """
+    import numpy as np
+
+    labels = np.asarray(labels)
+    lut = np.full(256, -1, np.int32)
+    lut[: len(LABELID_TO_TRAINID)] = LABELID_TO_TRAINID
+    lut[255] = IGNORE
+    if labels.min(initial=0) < 0 or labels.max(initial=0) > 255 or np.any(lut[labels.astype(np.int64)] < 0):
+        bad = np.unique(labels[(labels < 0) | (labels > 255) | (lut[np.clip(labels, 0, 255).astype(np.int64)] < 0)])
+        raise ValueError(f"not Cityscapes labelIds (0..33): found {', '.join(map(str, bad[:8]))}")
+    return lut[labels.astype(np.int64)].astype(np.uint8)

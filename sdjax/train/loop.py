@@ -7,7 +7,9 @@
   loss term, ``grad_norm``, depth statistics, ``steps_per_s``);
 * ``<workdir>/tensorboard/``: the same scalars as TensorBoard event files (tensorboardX);
 * ``<workdir>/images/depth_<step>.png``: the predicted depth of a fixed snippet;
-* ``<workdir>/config.json``: the config of the run.
+* ``<workdir>/config.json``: the config of the run;
+* ``<workdir>/skipped.json``: with ``data.on_error="skip"``, the snippets skipped as
+  unreadable and why (their count is also in the returned metrics and printed).
 
 A non-finite loss or gradient norm stops the run with ``NonFiniteError`` naming the step
 and the terms; the last good checkpoint stays. Ctrl-C (SIGINT) finishes the current step,
@@ -29,25 +31,14 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sdjax.config import TrainConfig, from_dict, to_dict
-from sdjax.data.pipeline import SyntheticSource
+from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.train.checkpoint import Checkpoints
 from sdjax.train.state import Model, create
-from sdjax.train.step import check_finite, make_train_step, mesh, predict_disparities, shard
+from sdjax.train.step import check_finite, make_train_step, mesh, predict_disparities, process_rows, shard
 
 
 class Interrupted(KeyboardInterrupt):
     """Training stopped by SIGINT after saving a checkpoint."""
-
-
-def make_source(config: TrainConfig, *, show_progress: bool = False):
-    d = config.data
-    if d.source == "kitti":
-        raise NotImplementedError(
-            "config data.source='kitti': the KITTI reader and pipeline are not in this version yet; "
-            "train on data.source='synthetic'"
-        )
-    return SyntheticSource(seed=config.seed, drives=d.train_drives, frames=d.frames_per_drive, height=config.height,
-                           width=config.width, semantic_noise=d.semantic_noise, show_progress=show_progress)
 
 
 def predict_depth(model: Model, params, images, semantics):
@@ -94,6 +85,15 @@ def _depth_picture(path: Path, image: np.ndarray, depth: np.ndarray) -> None:
     cv2.imwrite(str(path), cv2.cvtColor(np.concatenate([top, depth_colour(depth)], axis=0), cv2.COLOR_RGB2BGR))
 
 
+def _report_skipped(source, workdir: Path, last: dict) -> None:
+    skipped = getattr(source, "skipped", None)
+    if not skipped:
+        return
+    (workdir / "skipped.json").write_text(json.dumps(skipped, indent=2))
+    last["skipped_snippets"] = len(skipped)
+    print(f"sdjax train: skipped {len(skipped)} unreadable snippet(s); see {workdir / 'skipped.json'}")
+
+
 @contextlib.contextmanager
 def _sigint_flag():
     flag = {"stop": False}
@@ -137,10 +137,12 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
     t_last, n_last = time.perf_counter(), 0
     bar = tqdm(total=config.steps, initial=start, desc="train", unit="step", disable=not show_progress,
                dynamic_ncols=True)
+    rows = process_rows(config.batch_size) if jax.process_count() > 1 else None
+    batches = Prefetcher(source, range(start, config.steps), config.batch_size, depth=config.data.prefetch, rows=rows)
     try:
         with _sigint_flag() as sigint, metrics_path.open("a") as log:
-            for k in range(start, config.steps):
-                state, batch = shard(state, source.batch(k, config.batch_size), m)
+            for k, host_batch in batches:
+                state, batch = shard(state, host_batch, m)
                 state, metrics = step_fn(state, batch)
                 values = check_finite(metrics, k + 1)
                 step = k + 1
@@ -169,7 +171,9 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
         if int(jax.device_get(state.step)) not in ckpt.steps():
             ckpt.save(state, force=True)
     finally:
+        batches.close()
         bar.close()
         writer.close()
         ckpt.close()
+        _report_skipped(source, workdir, last)
     return last

@@ -36,10 +36,11 @@ def predict_disparities(model: Model, params, images, semantics):
 def forward(model: Model, params, batch):
     """Depth of all three frames (one batched call) and the two source poses.
 
-    Returns ``(depths, T_src_tgt)``: a list of 4 ``[B, 3, h_s, w_s]`` depth maps (finest
+    The networks see ``batch["inputs"]`` (colour-jittered) where the batch has it, else
+    ``batch["images"]``, which the losses compare (Monodepth2's split). Returns ``(depths, T_src_tgt)``: a list of 4 ``[B, 3, h_s, w_s]`` depth maps (finest
     first) and ``[B, 2, 4, 4]``.
     """
-    images = batch["images"]  # [B, 3, H, W, 3]
+    images = batch.get("inputs", batch["images"])  # [B, 3, H, W, 3]
     B, F, H, W, _ = images.shape
     disps = predict_disparities(model, params, images.reshape(B * F, H, W, 3), batch["semantics"].reshape(B * F, H, W))
     depths = [(1.0 / d).reshape(B, F, *d.shape[1:]) for d in disps]
@@ -87,26 +88,30 @@ def mesh():
     return jax.make_mesh((jax.device_count(),), ("data",), axis_types=(jax.sharding.AxisType.Auto,))
 
 
+def process_rows(batch_size: int) -> tuple[int, int]:
+    """The rows ``(lo, hi)`` of a global batch that this process loads and feeds."""
+    per = batch_size // jax.process_count()
+    return jax.process_index() * per, (jax.process_index() + 1) * per
+
+
 def shard(state: TrainState, batch: dict, m=None):
     """Places the state replicated and the batch split along its first axis over ``m``.
 
-    ``batch`` is the global batch. With several processes (multi-host, after
-    ``jax.distributed.initialize()``), each process contributes only its own slice of it,
-    ``process_index``-th of ``process_count``, as process-local data of the global array.
+    With one process ``batch`` is the global batch. With several (multi-host, after
+    ``jax.distributed.initialize()``), ``batch`` is this process's rows of it
+    (``process_rows``), assembled into the global array without any process holding all
+    of it.
     """
     m = m or mesh()
     replicated = NamedSharding(m, PartitionSpec())
     data = NamedSharding(m, PartitionSpec("data"))
     n = m.devices.size
-    B = batch["images"].shape[0]
+    B = batch["images"].shape[0] * jax.process_count()
     if B % n:
         raise ValueError(f"batch_size {B} must be divisible by the number of devices ({n})")
     if jax.process_count() > 1:
-        per = B // jax.process_count()
-        lo = jax.process_index() * per
-        local = {k: np.asarray(v)[lo : lo + per] for k, v in batch.items()}
         return jax.device_put(state, replicated), {
-            k: jax.make_array_from_process_local_data(data, v) for k, v in local.items()
+            k: jax.make_array_from_process_local_data(data, np.asarray(v)) for k, v in batch.items()
         }
     return jax.device_put(state, replicated), jax.device_put(batch, data)
 

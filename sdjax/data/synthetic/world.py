@@ -100,16 +100,12 @@ class World:
 
 def load_kitti_poses(name: str) -> np.ndarray:
     """``[N, 4, 4]`` camera-to-world poses of a KITTI odometry sequence in package data."""
-    try:
-        text = resources.files("sdjax.data.trajectories").joinpath(f"{name}.txt").read_text()
-    except FileNotFoundError:
-        raise ValueError(
-            f"trajectory 'kitti:{name}': no such sequence in package data (have 04, 09, 10)"
-        ) from None
-    rows = np.array([[float(v) for v in line.split()] for line in text.splitlines() if line.strip()])
-    T = np.tile(np.eye(4), (len(rows), 1, 1))
-    T[:, :3, :] = rows.reshape(-1, 3, 4)
-    return T
+    from sdjax.data.kitti.layout import read_poses
+
+    path = resources.files("sdjax.data.trajectories").joinpath(f"{name}.txt")
+    if not path.is_file():
+        raise ValueError(f"trajectory 'kitti:{name}': no such sequence in package data (have 04, 09, 10)")
+    return read_poses(path)
 
 
 def _yaw_matrix(psi):
