@@ -39,7 +39,7 @@ def test_every_frame_of_the_split_loads(kitti_export):
     # One epoch of batches visits every snippet exactly once.
     n = len(src)
     seen = np.concatenate([P.sample_indices(0, s, 2, n) for s in range(n // 2)])
-    assert sorted(seen.tolist()) == list(range(n // 2 * 2)) or len(set(seen.tolist())) == len(seen)
+    assert len(set(seen.tolist())) == len(seen)
 
 
 def test_odometry_layout_loads(kitti_export):
@@ -173,3 +173,23 @@ def test_corrupt_files_raise_or_are_skipped_and_counted(kitti_copy):
             batch = skip.batch(step, len(skip))
     assert batch["images"].shape[0] == len(skip)
     assert sorted(skip.skipped) == sorted(l.where for l in (lines[0], lines[-2], lines[-1]))
+
+
+def test_training_on_kitti_reports_skipped_snippets(kitti_copy, tmp_path, capsys):
+    import dataclasses
+    import json
+
+    from sdjax.train import train
+    from tests.train.tiny import TINY
+
+    lines = read_split(kitti_copy / "splits" / "synthetic")
+    KittiRaw(kitti_copy).image_path(lines[0].folder, lines[0].frame - 1, "l").write_bytes(b"broken")
+    data = dataclasses.replace(TINY.data, source="kitti", root=str(kitti_copy), split=str(kitti_copy / "splits" / "synthetic"),
+                               on_error="skip")
+    config = dataclasses.replace(TINY, steps=3, batch_size=2, checkpoint_every=100, data=data)
+    with pytest.warns(UserWarning, match="skipping"):
+        last = train(config, tmp_path / "run", show_progress=False)
+    assert last["step"] == 3 and np.isfinite(last["loss"])
+    assert last["skipped_snippets"] == 1
+    assert list(json.loads((tmp_path / "run" / "skipped.json").read_text())) == [lines[0].where]
+    assert "skipped 1 unreadable snippet" in capsys.readouterr().out

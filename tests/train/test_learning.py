@@ -29,7 +29,8 @@ def _abs_rel(model, params, frames):
 def test_training_lowers_the_loss_and_the_held_out_depth_error():
     d = CONFIG.data
     source = SyntheticSource(seed=CONFIG.seed, drives=d.train_drives, frames=d.frames_per_drive, height=CONFIG.height,
-                             width=CONFIG.width, semantic_noise=d.semantic_noise)
+                             width=CONFIG.width, semantic_noise=d.semantic_noise,
+                             flip=False, jitter=False)  # 300 steps: learn the data, not its mirror images too
     val = make_split("val", SplitSpec(1, 12, CONFIG.height, CONFIG.width), semantic_noise=d.semantic_noise)[0]
     held_out = [val.frame(i) for i in range(val.length)]
     model, state = create(CONFIG)

@@ -102,10 +102,10 @@ class _PoisonedSource:
     def __init__(self, inner, at):
         self.inner, self.at = inner, at
 
-    def batch(self, step, batch_size):
-        b = self.inner.batch(step, batch_size)
+    def batch(self, step, batch_size, **kw):
+        b = self.inner.batch(step, batch_size, **kw)
         if step == self.at:
-            b["images"] = np.full_like(b["images"], np.nan)
+            b["images"] = b["inputs"] = np.full_like(b["images"], np.nan)
         return b
 
 
