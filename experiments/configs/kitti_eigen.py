@@ -4,7 +4,7 @@
 
 256 x 832, batch 4, 3-frame snippets, Adam (2e-4, 0.9, 0.99), the paper's loss weights
 (1, 0.1, 0.1, 0.1, 0.001), 200K iterations (the paper: 10-20 epochs, about 43 hours on a
-GTX 1080 Ti). Needs the KITTI reader (a later issue).
+GTX 1080 Ti). Semantic maps beside the images: see docs/kitti.md.
 """
 
 from sdjax.config import DataConfig, TrainConfig

@@ -2,7 +2,7 @@
 
     sdjax train --config kitti_odom --workdir runs/kitti_odom --set data.root=/path/to/kitti_odometry
 
-Same optimisation and losses as ``kitti_eigen``. Needs the KITTI reader (a later issue).
+Same optimisation and losses as ``kitti_eigen``; the odometry layout (docs/kitti.md).
 """
 
 import dataclasses
@@ -10,4 +10,4 @@ import dataclasses
 from sdjax.config import load_config
 
 _eigen = load_config("kitti_eigen")
-config = dataclasses.replace(_eigen, data=dataclasses.replace(_eigen.data, split="odom"))
+config = dataclasses.replace(_eigen, data=dataclasses.replace(_eigen.data, split="odom", layout="odometry"))

@@ -193,3 +193,22 @@ def test_training_on_kitti_reports_skipped_snippets(kitti_copy, tmp_path, capsys
     assert last["skipped_snippets"] == 1
     assert list(json.loads((tmp_path / "run" / "skipped.json").read_text())) == [lines[0].where]
     assert "skipped 1 unreadable snippet" in capsys.readouterr().out
+
+
+def test_config_errors_name_the_field(kitti_export):
+    import dataclasses
+
+    from sdjax.config import load_config
+
+    with pytest.raises(ValueError, match=r"data.layout: expected 'raw' or 'odometry', got 'zip'"):
+        load_config("kitti_eigen", ["data.layout=zip"])
+    with pytest.raises(ValueError, match=r"data.on_error: expected 'raise' or 'skip'"):
+        load_config("kitti_eigen", ["data.on_error=ignore"])
+    with pytest.raises(ValueError, match=r"data.root: the KITTI source needs the dataset folder"):
+        P.make_source(load_config("kitti_eigen"))
+    config = load_config("kitti_odom", [f"data.root={kitti_export[0]}", "height=48", "width=160",
+                                        f"data.split={kitti_export[0] / 'splits' / 'synthetic_odom'}"])
+    src = P.make_source(config)
+    assert isinstance(src.layout, P.open_layout(kitti_export[0], "odometry").__class__) and len(src) == 5
+    with pytest.raises(DataError, match=r"KITTI root folder not found"):
+        P.make_source(dataclasses.replace(config, data=dataclasses.replace(config.data, root="/nonexistent")))

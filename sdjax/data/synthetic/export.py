@@ -16,7 +16,7 @@ Odometry layout::
 
 plus split files in monodepth2's line format under ``<out>/splits/``.
 
-The rig is KITTI's: the rendering camera is camera 2, 6 cm right of the rectified
+The rig is KITTI's: the rendering camera is camera 2, 6 cm left of the rectified
 camera 0 (``P_rect_02 = K [I | (fx * 0.06, 0, 0)]``, ``R_rect_00 = I``); the LiDAR is 8 cm
 above and 27 cm behind camera 0 with x forward, y left, z up.
 """
@@ -33,7 +33,7 @@ from sdjax.data.synthetic import renderer as R
 from sdjax.data.synthetic.dataset import SyntheticDrive
 
 DATE = "2000_01_01"  # a date no real KITTI drive has
-CAM2_BASELINE = 0.06  # camera 2 sits this far right of camera 0 (metres)
+CAM2_BASELINE = 0.06  # camera 2 sits this far left of camera 0 (metres): p_c2 = p_c0 + (0.06, 0, 0)
 #: LiDAR -> camera 0: axes (x fwd, y left, z up) -> (x right, y down, z fwd), then offset.
 R_CAM_VELO = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 T_CAM_VELO = np.array([0.0, -0.08, -0.27])

@@ -36,7 +36,7 @@ def test_ground_truth_matches_rendered_depth(kitti_export):
     gt = generate_depth_map(calib, points, depth="camera_z", pixel="centre")
     hit = (gt > 0) & (rendered > 0)
     assert hit.sum() > 2000
-    rel = np.abs(gt - rendered) / rendered
+    rel = np.abs(gt - rendered) / np.maximum(rendered, 1e-6)
     spread = _local_range(rendered)
     # A LiDAR point lies within half a pixel of the centre it is rounded to: where the
     # surface is smooth the depths agree within 1 %.
