@@ -122,6 +122,51 @@ def _kitti_convert_labels(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_depth(args: argparse.Namespace) -> int:
+    from sdjax.evaluation.depth import format_table
+    from sdjax.evaluation.run import eval_depth
+
+    if (args.checkpoint is None) == (args.pred_disps is None):
+        raise ValueError("sdjax eval depth: give --checkpoint DIR, or --pred-disps PRED.npy with --gt GT.npz")
+    r = eval_depth(args.checkpoint, data=args.data, root=args.root, split=args.split, gt=args.gt,
+                   pred_disps=args.pred_disps, drives=args.drives, frames=args.frames, scaling=args.scaling,
+                   crop=args.crop, figure=args.figure, json_path=args.json, show_progress=not args.no_progress)
+    print(format_table({"depth": r}, title=f"{r['images']} images, {r['scaling']} scaling, crop {r['crop']}"))
+    if "dynamic" in r:
+        print(f"\nmoving-object pixels ({r['dynamic']['pixels']}):")
+        print(format_table({"dynamic": r["dynamic"]}))
+    if r.get("per_class"):
+        print("\nper class:")
+        print(format_table(r["per_class"]))
+    if args.json:
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+def _eval_pose(args: argparse.Namespace) -> int:
+    from sdjax.evaluation.pose import format_table
+    from sdjax.evaluation.run import eval_pose
+
+    if (args.checkpoint is None) == (args.pred is None):
+        raise ValueError("sdjax eval pose: give --checkpoint DIR, or --pred PRED.txt with --gt GT.txt")
+    r = eval_pose(args.checkpoint, data=args.data, root=args.root, sequences=args.sequences, pred=args.pred,
+                  gt=args.gt, drives=args.drives, frames=args.frames, out_dir=args.out, json_path=args.json,
+                  show_progress=not args.no_progress)
+    print(format_table(r["sequences"]))
+    if args.json:
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from sdjax.evaluation.predict import predict_files
+
+    written = predict_files(args.checkpoint, args.inputs, args.out, semantics=args.semantics,
+                            show_progress=not args.no_progress)
+    print(f"wrote {len(written)} depth maps (.npy and .png) to {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sdjax",
@@ -190,6 +235,67 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--out", required=True, help="output folder")
     conv.add_argument("--no-progress", action="store_true", help="no progress bar")
     conv.set_defaults(func=_kitti_convert_labels)
+
+    ev = sub.add_parser("eval", help="depth and pose metrics (the paper's Tables 1 and 2)")
+    ev_sub = ev.add_subparsers(dest="eval_command", metavar="COMMAND", required=True)
+    ed = ev_sub.add_parser(
+        "depth",
+        help="Eigen depth metrics of a checkpoint, or of precomputed disparities",
+        description="Scores depth like the paper, SfMLearner and monodepth2: the prediction resized to the "
+        "ground truth, depth in (1e-3, 80) m, per-image median scaling, metrics averaged over images. "
+        "On synthetic data also per semantic class and on moving-object pixels.",
+    )
+    ed.add_argument("--checkpoint", help="a training workdir (or its checkpoints/ folder)")
+    ed.add_argument("--data", choices=("synthetic", "kitti"), default="synthetic",
+                    help="synthetic: held-out drives of the built-in world (default); kitti: the split below")
+    ed.add_argument("--root", help="KITTI raw folder (--data kitti)")
+    ed.add_argument("--split", default="eigen", help="test split name or file (--data kitti; default: eigen)")
+    ed.add_argument("--gt", help="ground-truth .npz (from `sdjax kitti export-gt`; computed if absent)")
+    ed.add_argument("--pred-disps", help="score these disparities instead ([N, h, w] .npy, like monodepth2's "
+                    "--ext_disp_to_eval); needs --gt")
+    ed.add_argument("--drives", type=_count, default=2, help="synthetic test drives (default: 2)")
+    ed.add_argument("--frames", type=_count, default=24, help="frames per synthetic drive (default: 24)")
+    ed.add_argument("--scaling", choices=("median", "global", "none"), default="median",
+                    help="per-image median ratio (default), one ratio for the set, or none")
+    ed.add_argument("--crop", choices=("garg", "none"), help="default: garg for KITTI, none for synthetic")
+    ed.add_argument("--figure", help="write a comparison strip (image | prediction | ground truth | error) here")
+    ed.add_argument("--json", help="write the metrics here")
+    ed.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ed.set_defaults(func=_eval_depth)
+    ep = ev_sub.add_parser(
+        "pose",
+        help="snippet ATE, trajectory ATE and KITTI odometry errors of a checkpoint or a trajectory file",
+        description="SfMLearner's ATE over 5- and 3-frame snippets (least-squares scale), the full trajectory "
+        "chained from adjacent pairs and aligned with Umeyama Sim(3) (ATE RMSE, KITTI t_err %% and r_err "
+        "deg/100 m over 100..800 m segments).",
+    )
+    ep.add_argument("--checkpoint", help="a training workdir (or its checkpoints/ folder)")
+    ep.add_argument("--data", choices=("synthetic", "kitti"), default="synthetic",
+                    help="synthetic: held-out drives (default); kitti: odometry sequences under --root")
+    ep.add_argument("--root", help="KITTI odometry folder (holding sequences/ and poses/)")
+    ep.add_argument("--sequences", type=int, nargs="+", default=[9, 10], help="odometry sequences (default: 9 10)")
+    ep.add_argument("--pred", help="score this trajectory (KITTI format, one 3x4 pose per frame); needs --gt")
+    ep.add_argument("--gt", help="ground-truth trajectory in KITTI format")
+    ep.add_argument("--drives", type=_count, default=1, help="synthetic test drives (default: 1)")
+    ep.add_argument("--frames", type=_int_at_least(3), default=150,
+                    help="frames per synthetic drive; KITTI errors need >= 100 m, ~1 m per frame (default: 150)")
+    ep.add_argument("--out", help="write trajectories (KITTI and TUM formats) and a top-view plot here")
+    ep.add_argument("--json", help="write the metrics here")
+    ep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ep.set_defaults(func=_eval_pose)
+
+    pr = sub.add_parser(
+        "predict",
+        help="depth maps (.npy and colour PNG) for images, folders or videos",
+        description="Predicts depth with a trained checkpoint for each image (or every image in a folder, or "
+        "every frame of a video) and writes <name>_depth.npy and <name>_depth.png (magma) under --out.",
+    )
+    pr.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, folders of images, or videos")
+    pr.add_argument("--checkpoint", required=True, help="a training workdir (or its checkpoints/ folder)")
+    pr.add_argument("--out", required=True, help="output folder")
+    pr.add_argument("--semantics", help="folder of trainId PNGs named like the images (dual-encoder models)")
+    pr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    pr.set_defaults(func=_predict)
 
     tr = sub.add_parser(
         "train",

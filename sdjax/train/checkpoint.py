@@ -44,10 +44,7 @@ class Checkpoints:
         return sorted(self.manager.all_steps())
 
     def restore(self, step: int, like: TrainState) -> tuple[TrainState, dict]:
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
-        out = self.manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
-                                                                 meta=ocp.args.JsonRestore()))
-        return out["state"], out["meta"]
+        return _restore(self.manager, step, like)
 
     def restore_latest(self, like: TrainState) -> tuple[TrainState, dict] | None:
         """The newest checkpoint that restores; older ones are tried if it is damaged."""
@@ -62,3 +59,48 @@ class Checkpoints:
     def close(self) -> None:
         self.manager.wait_until_finished()
         self.manager.close()
+
+
+def _restore(manager, step: int, like: TrainState) -> tuple[TrainState, dict]:
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+    out = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
+                                                        meta=ocp.args.JsonRestore()))
+    return out["state"], out["meta"]
+
+
+def load_trained(path):
+    """The model, parameters, config and step of the newest checkpoint under ``path``
+    (a training workdir or its ``checkpoints`` folder), for inference.
+
+    The config comes from the checkpoint itself, so any architecture restores. A path that
+    does not exist, holds no checkpoint, or holds something other than an sdjax run is a
+    ``ValueError`` saying which.
+    """
+    from sdjax.config import from_dict
+    from sdjax.train.state import create
+
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"--checkpoint {path}: no such directory")
+    directory = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    manager = ocp.CheckpointManager(directory.resolve(), options=ocp.CheckpointManagerOptions(create=False))
+    try:
+        steps = sorted(manager.all_steps())
+        if not steps:
+            raise ValueError(f"--checkpoint {path}: holds no checkpoint (expected a training workdir or its "
+                             "checkpoints/ folder, as written by `sdjax train`)")
+        try:
+            meta = manager.restore(steps[-1], args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+            config = from_dict(meta["config"])
+        except Exception as e:  # noqa: BLE001 - anything unreadable here is "not ours"
+            raise ValueError(f"--checkpoint {path}: step {steps[-1]} is not an sdjax checkpoint (no readable config: "
+                             f"{type(e).__name__}: {str(e)[:200]})") from None
+        model, like = create(config)
+        try:
+            state, _ = _restore(manager, steps[-1], like)
+        except Exception as e:  # noqa: BLE001
+            raise ValueError(f"--checkpoint {path}: step {steps[-1]} does not hold the model its config describes "
+                             f"({type(e).__name__}: {str(e)[:300]})") from None
+    finally:
+        manager.close()
+    return model, state.params, config, int(steps[-1])

@@ -26,7 +26,6 @@ from pathlib import Path
 
 import cv2
 import jax
-import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -34,7 +33,7 @@ from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.train.checkpoint import Checkpoints
 from sdjax.train.state import Model, create
-from sdjax.train.step import check_finite, make_train_step, mesh, predict_disparities, process_rows, shard
+from sdjax.train.step import check_finite, make_train_step, mesh, process_rows, shard
 
 
 class Interrupted(KeyboardInterrupt):
@@ -43,20 +42,9 @@ class Interrupted(KeyboardInterrupt):
 
 def predict_depth(model: Model, params, images, semantics):
     """``[N, H, W, 3]`` images and ``[N, H, W]`` labels -> ``[N, H, W]`` predicted depth."""
-    return _predict_jit(model)(params, jnp.asarray(images), jnp.asarray(semantics))
+    from sdjax.evaluation.inference import predict_depths
 
-
-_PREDICTORS: dict = {}
-
-
-def _predict_jit(model: Model):
-    key = id(model)
-    if key not in _PREDICTORS:
-        def run(params, images, semantics):
-            return 1.0 / predict_disparities(model, params, images, semantics)[0]
-
-        _PREDICTORS[key] = (model, jax.jit(run))
-    return _PREDICTORS[key][1]
+    return predict_depths(model, params, images, semantics, batch_size=max(1, len(images)))
 
 
 def _check_resumable(saved: dict, config: TrainConfig, where: Path) -> None:

@@ -1,0 +1,143 @@
+"""Depth metrics of Eigen et al. (NeurIPS 2014) under the monocular protocol of the paper,
+SfMLearner and Monodepth2.
+
+Per image: the prediction is resized to the ground truth's size (the disparity is
+resized, then inverted, as Monodepth2 does), pixels with ground truth in
+``(min_depth, max_depth)`` inside the Garg crop are kept, the prediction is scaled by
+the ratio of medians (the paper: "the ratio of the median of ground truth to the median
+of the predicted depth map") and clipped to ``[min_depth, max_depth]``; the seven metrics
+are computed per image and averaged over images.
+
+Beyond the papers: the same errors restricted to each semantic class and to pixels of
+moving objects, where the data has those labels (the synthetic world does). Those are
+computed over all pixels of the class pooled across images (after each image's own
+scaling), so small classes are not dominated by the images where they cover few pixels.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from sdjax.data import semantics as sem
+
+METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+#: Garg et al.'s crop (ECCV 2016) as fractions of the image: rows, then columns.
+GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)
+SCALINGS = ("median", "global", "none")
+CROPS = ("garg", "none")
+
+
+def compute_errors(gt: np.ndarray, pred: np.ndarray) -> dict[str, float]:
+    """The seven metrics on matching 1-D arrays of positive depths (metres)."""
+    gt, pred = np.asarray(gt, np.float64), np.asarray(pred, np.float64)
+    if gt.shape != pred.shape or gt.ndim != 1 or gt.size == 0:
+        raise ValueError(f"compute_errors: expected two equal, non-empty 1-D arrays, got {gt.shape} and {pred.shape}")
+    thresh = np.maximum(gt / pred, pred / gt)
+    return {
+        "abs_rel": float(np.mean(np.abs(gt - pred) / gt)),
+        "sq_rel": float(np.mean((gt - pred) ** 2 / gt)),
+        "rmse": float(np.sqrt(np.mean((gt - pred) ** 2))),
+        "rmse_log": float(np.sqrt(np.mean((np.log(gt) - np.log(pred)) ** 2))),
+        "a1": float(np.mean(thresh < 1.25)),
+        "a2": float(np.mean(thresh < 1.25**2)),
+        "a3": float(np.mean(thresh < 1.25**3)),
+    }
+
+
+def crop_mask(height: int, width: int, crop: str = "garg") -> np.ndarray:
+    """``[H, W]`` bool: Garg's crop (Monodepth2's integer bounds), or everything."""
+    if crop not in CROPS:
+        raise ValueError(f"crop_mask: crop must be one of {CROPS}, got {crop!r}")
+    mask = np.zeros((height, width), bool)
+    if crop == "none":
+        mask[:] = True
+        return mask
+    r0, r1, c0, c1 = (np.array(GARG_CROP) * [height, height, width, width]).astype(np.int32)
+    mask[r0:r1, c0:c1] = True
+    return mask
+
+
+def resize_to(pred_depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Resizes a depth map to ``shape`` through its disparity (Monodepth2's order)."""
+    if pred_depth.shape == tuple(shape):
+        return pred_depth
+    disp = cv2.resize(1.0 / np.maximum(pred_depth, 1e-6).astype(np.float32), (shape[1], shape[0]),
+                      interpolation=cv2.INTER_LINEAR)
+    return 1.0 / np.maximum(disp, 1e-6)
+
+
+def evaluate_depth(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth: float = 80.0,
+                   crop: str = "garg", scaling: str = "median", semantics=None, dynamic=None) -> dict:
+    """Scores predictions against ground truth, image by image.
+
+    Args:
+      pred_depths: ``N`` predicted depth maps (any size; resized to each ground truth).
+      gt_depths: ``N`` ground-truth maps (0 where unknown).
+      min_depth, max_depth: the evaluated range (the paper: 80 m cap).
+      crop: ``"garg"`` or ``"none"``.
+      scaling: ``"median"`` (per image), ``"global"`` (one ratio of medians over all valid
+        pixels of the set), or ``"none"`` (a prediction in metres).
+      semantics: optional ``N`` label maps (trainIds, the ground truth's size) for the
+        per-class breakdown.
+      dynamic: optional ``N`` boolean maps of moving-object pixels.
+
+    Returns:
+      ``{"abs_rel": ..., ..., "a3": ..., "images": N, "scale_ratio_median",
+      "scale_ratio_std", "per_class": {class: metrics + pixels}, "dynamic": metrics +
+      pixels}`` (the last two only when given and present).
+    """
+    if scaling not in SCALINGS:
+        raise ValueError(f"evaluate_depth: scaling must be one of {SCALINGS}, got {scaling!r}")
+    if len(pred_depths) != len(gt_depths):
+        raise ValueError(f"evaluate_depth: {len(pred_depths)} predictions but {len(gt_depths)} ground-truth maps")
+    for name, extra in (("semantics", semantics), ("dynamic", dynamic)):
+        if extra is not None and len(extra) != len(gt_depths):
+            raise ValueError(f"evaluate_depth: {len(extra)} {name} maps for {len(gt_depths)} images")
+    kept = []
+    for i, (pred, gt) in enumerate(zip(pred_depths, gt_depths)):
+        gt = np.asarray(gt, np.float64)
+        pred = resize_to(np.asarray(pred, np.float64), gt.shape)
+        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(*gt.shape, crop)
+        if not mask.any():
+            raise ValueError(f"evaluate_depth: image {i} has no ground truth in ({min_depth}, {max_depth}) m inside the crop")
+        kept.append((i, gt, pred, mask))
+    ratios = np.array([np.median(gt[m]) / np.median(pred[m]) for _, gt, pred, m in kept])
+    if scaling == "global":
+        all_gt = np.concatenate([gt[m] for _, gt, _, m in kept])
+        all_pred = np.concatenate([pred[m] for _, _, pred, m in kept])
+        ratios = np.full(len(kept), np.median(all_gt) / np.median(all_pred))
+    elif scaling == "none":
+        ratios = np.ones(len(kept))
+    per_image, pooled_gt, pooled_pred = [], [], []
+    for (i, gt, pred, mask), r in zip(kept, ratios):
+        scaled = np.clip(pred * r, min_depth, max_depth)
+        per_image.append(compute_errors(gt[mask], scaled[mask]))
+        pooled_gt.append((i, gt, mask))
+        pooled_pred.append(scaled)
+    out = {k: float(np.mean([e[k] for e in per_image])) for k in METRICS}
+    out.update(images=len(kept), scale_ratio_median=float(np.median(ratios)), scale_ratio_std=float(np.std(ratios)))
+    if semantics is not None:
+        out["per_class"] = {}
+        for c, name in enumerate(sem.CLASSES):
+            sel = [(gt[m & (np.asarray(semantics[i]) == c)], p[m & (np.asarray(semantics[i]) == c)])
+                   for (i, gt, m), p in zip(pooled_gt, pooled_pred)]
+            g = np.concatenate([s[0] for s in sel])
+            if g.size:
+                out["per_class"][name] = compute_errors(g, np.concatenate([s[1] for s in sel])) | {"pixels": int(g.size)}
+    if dynamic is not None:
+        sel = [(gt[m & np.asarray(dynamic[i], bool)], p[m & np.asarray(dynamic[i], bool)])
+               for (i, gt, m), p in zip(pooled_gt, pooled_pred)]
+        g = np.concatenate([s[0] for s in sel])
+        if g.size:
+            out["dynamic"] = compute_errors(g, np.concatenate([s[1] for s in sel])) | {"pixels": int(g.size)}
+    return out
+
+
+def format_table(results: dict[str, dict], *, title: str = "") -> str:
+    """A markdown table like the paper's Table 1: one row per named result."""
+    lines = [f"**{title}**", ""] if title else []
+    lines += ["| | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
+    for name, r in results.items():
+        lines.append(f"| {name} | " + " | ".join(f"{r[k]:.3f}" for k in METRICS) + " |")
+    return "\n".join(lines)

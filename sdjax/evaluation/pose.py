@@ -1,0 +1,186 @@
+"""Pose metrics: SfMLearner's snippet ATE (the paper's Table 2), the full trajectory's
+ATE after Umeyama Sim(3) alignment, and the KITTI odometry errors.
+
+Poses are camera-to-world ``T_w_c [N, 4, 4]`` (KITTI's pose files); the pose network's
+outputs are the adjacent-pair transforms ``T_i_j`` with ``j = i + 1`` (frame ``i+1`` into
+frame ``i``), chained into a trajectory by ``chain``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+LENGTHS = (100, 200, 300, 400, 500, 600, 700, 800)  # KITTI odometry segment lengths (m)
+ALIGNMENTS = ("sim3", "se3", "none")
+
+
+def relative_poses(T_w_c: np.ndarray) -> np.ndarray:
+    """``[N, 4, 4]`` -> ``[N - 1, 4, 4]``: ``T_i_{i+1} = inv(T_w_i) T_w_{i+1}``."""
+    T = np.asarray(T_w_c, np.float64)
+    return np.linalg.inv(T[:-1]) @ T[1:]
+
+
+def chain(T_rel: np.ndarray) -> np.ndarray:
+    """``[M, 4, 4]`` adjacent-pair transforms -> ``[M + 1, 4, 4]`` poses, the first the identity."""
+    out = [np.eye(4)]
+    for T in np.asarray(T_rel, np.float64):
+        out.append(out[-1] @ T)
+    return np.stack(out)
+
+
+def snippet_ate(gt_rel: np.ndarray, pred_rel: np.ndarray, length: int) -> np.ndarray:
+    """SfMLearner's ATE of every ``length``-frame snippet (as Monodepth2's ``evaluate_pose``).
+
+    Each snippet's positions, chained from its ``length - 1`` pair transforms with its first
+    frame at the origin, are aligned at the first frame and scaled by the least-squares
+    factor; the error is SfMLearner's ``sqrt(sum |e|^2) / length`` (not an RMSE over
+    frames: their formula, kept so the numbers compare). Only full snippets are scored.
+    """
+    gt_rel, pred_rel = np.asarray(gt_rel, np.float64), np.asarray(pred_rel, np.float64)
+    if gt_rel.shape != pred_rel.shape:
+        raise ValueError(f"snippet_ate: {len(pred_rel)} predicted pair poses but {len(gt_rel)} ground-truth ones")
+    if len(gt_rel) < length - 1:
+        raise ValueError(f"snippet_ate: {len(gt_rel) + 1} frames are too few for {length}-frame snippets")
+    out = []
+    for i in range(len(gt_rel) - length + 2):
+        gt = chain(gt_rel[i : i + length - 1])[:, :3, 3]
+        pred = chain(pred_rel[i : i + length - 1])[:, :3, 3]
+        pred = pred + (gt[0] - pred[0])
+        denom = np.sum(pred**2)
+        scale = np.sum(gt * pred) / denom if denom > 0 else 0.0
+        out.append(np.sqrt(np.sum((pred * scale - gt) ** 2)) / length)
+    return np.array(out)
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray, *, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(s, R, t)`` minimising ``sum |dst - (s R src + t)|^2`` (Umeyama, TPAMI 1991).
+
+    ``src, dst``: ``[N, 3]``. Without scale, ``s = 1`` (the SE(3) alignment).
+    """
+    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    cov = xd.T @ xs / len(src)
+    U, d, Vt = np.linalg.svd(cov)
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1
+    R = U @ S @ Vt
+    var = np.mean(np.sum(xs**2, axis=1))
+    s = float(np.trace(np.diag(d) @ S) / var) if with_scale and var > 0 else 1.0
+    return s, R, mu_d - s * R @ mu_s
+
+
+def align(pred_T_w_c: np.ndarray, gt_T_w_c: np.ndarray, *, method: str = "sim3") -> np.ndarray:
+    """The predicted trajectory mapped onto the ground truth's by the similarity (``sim3``)
+    or rigid motion (``se3``) that best fits the positions, or unchanged (``none``)."""
+    if method not in ALIGNMENTS:
+        raise ValueError(f"align: method must be one of {ALIGNMENTS}, got {method!r}")
+    pred = np.asarray(pred_T_w_c, np.float64).copy()
+    if method == "none":
+        return pred
+    s, R, t = umeyama(pred[:, :3, 3], gt_T_w_c[:, :3, 3], with_scale=method == "sim3")
+    pred[:, :3, 3] = s * pred[:, :3, 3] @ R.T + t
+    pred[:, :3, :3] = R @ pred[:, :3, :3]
+    return pred
+
+
+def ate_rmse(pred_T_w_c: np.ndarray, gt_T_w_c: np.ndarray) -> float:
+    """Root-mean-square position error (metres) of two (aligned) trajectories."""
+    e = np.asarray(pred_T_w_c)[:, :3, 3] - np.asarray(gt_T_w_c)[:, :3, 3]
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+
+
+def kitti_errors(gt_T_w_c: np.ndarray, pred_T_w_c: np.ndarray, *, lengths=LENGTHS, step: int = 10):
+    """The KITTI odometry devkit's errors (``evaluate_odometry.cpp``).
+
+    For every 10th first frame and each segment length, the last frame is the first whose
+    travelled distance (on the ground truth) exceeds the length; the error of the relative
+    motion over the segment, ``inv(inv(P_f) P_l) inv(G_f) G_l``, gives a translation and a
+    rotation error per metre. Returns ``(t_err, r_err, segments)``: translation in percent,
+    rotation in degrees per 100 m, averaged over all segments (NaN when the trajectory is
+    shorter than the shortest length).
+    """
+    gt, pred = np.asarray(gt_T_w_c, np.float64), np.asarray(pred_T_w_c, np.float64)
+    dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1))])
+    t_errs, r_errs = [], []
+    for first in range(0, len(gt), step):
+        for length in lengths:
+            beyond = np.nonzero(dist[first:] > dist[first] + length)[0]
+            if not beyond.size:
+                continue
+            last = first + int(beyond[0])
+            delta_gt = np.linalg.inv(gt[first]) @ gt[last]
+            delta_pred = np.linalg.inv(pred[first]) @ pred[last]
+            err = np.linalg.inv(delta_pred) @ delta_gt
+            cos = np.clip(0.5 * (np.trace(err[:3, :3]) - 1.0), -1.0, 1.0)
+            r_errs.append(np.arccos(cos) / length)
+            t_errs.append(np.linalg.norm(err[:3, 3]) / length)
+    if not t_errs:
+        return float("nan"), float("nan"), 0
+    return float(np.mean(t_errs) * 100), float(np.degrees(np.mean(r_errs)) * 100), len(t_errs)
+
+
+def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str = "sim3") -> dict:
+    """All the pose numbers of one sequence from the predicted adjacent-pair transforms.
+
+    Returns ``ate_5_mean/std`` and ``ate_3_mean/std`` (snippets), ``ate_rmse`` (the chained
+    trajectory after ``alignment``), ``t_err`` (%) and ``r_err`` (deg/100 m), ``segments``,
+    ``frames`` and the aligned trajectory under ``"trajectory"`` (``[N, 4, 4]``).
+    """
+    gt = np.asarray(gt_T_w_c, np.float64)
+    pred_rel = np.asarray(pred_rel, np.float64)
+    if len(pred_rel) != len(gt) - 1:
+        raise ValueError(f"evaluate_pose: {len(pred_rel)} predicted pair poses for {len(gt)} ground-truth poses "
+                         f"(expected {len(gt) - 1}: one per adjacent pair)")
+    gt_rel = relative_poses(gt)
+    out = {}
+    for n in (5, 3):
+        ates = snippet_ate(gt_rel, pred_rel, n) if len(gt) >= n else np.array([np.nan])
+        out[f"ate_{n}_mean"], out[f"ate_{n}_std"] = float(np.mean(ates)), float(np.std(ates))
+    pred = align(gt[0] @ chain(pred_rel), gt, method=alignment)
+    out["ate_rmse"] = ate_rmse(pred, gt)
+    out["t_err"], out["r_err"], out["segments"] = kitti_errors(gt, pred)
+    out["frames"] = len(gt)
+    out["trajectory"] = pred
+    return out
+
+
+def write_kitti(path, T_w_c: np.ndarray) -> Path:
+    """KITTI pose format: one row-major 3x4 matrix per line."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(" ".join(f"{v:.9e}" for v in T[:3].ravel()) + "\n" for T in np.asarray(T_w_c)))
+    return path
+
+
+def _quaternion_xyzw(R: np.ndarray) -> np.ndarray:
+    """A rotation matrix as a unit quaternion ``(qx, qy, qz, qw)``, ``qw >= 0``."""
+    from sdjax.geometry.se3 import _matrix_to_quaternion
+
+    q = np.asarray(_matrix_to_quaternion(np.asarray(R, np.float64)))
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def write_tum(path, T_w_c: np.ndarray, timestamps=None) -> Path:
+    """TUM format: ``timestamp tx ty tz qx qy qz qw`` per line (10 Hz when not given)."""
+    T = np.asarray(T_w_c, np.float64)
+    times = np.arange(len(T)) * 0.1 if timestamps is None else np.asarray(timestamps)
+    q = _quaternion_xyzw(T[:, :3, :3])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(f"{t:.6f} " + " ".join(f"{v:.9f}" for v in (*x[:3, 3], *qq)) + "\n"
+                            for t, x, qq in zip(times, T, q)))
+    return path
+
+
+def format_table(results: dict[str, dict]) -> str:
+    """A markdown table like the paper's Table 2 (plus the trajectory errors)."""
+    lines = ["| sequence | ATE 5-frame (m) | ATE 3-frame (m) | trajectory ATE (m) | t_err (%) | r_err (deg/100 m) |",
+             "|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        lines.append(f"| {name} | {r['ate_5_mean']:.4f} ± {r['ate_5_std']:.4f} | {r['ate_3_mean']:.4f} ± "
+                     f"{r['ate_3_std']:.4f} | {r['ate_rmse']:.3f} | {r['t_err']:.2f} | {r['r_err']:.2f} |")
+    return "\n".join(lines)

@@ -1,0 +1,113 @@
+"""``sdjax predict``: depth for images, folders of images, or videos, as ``.npy`` and PNG.
+
+Each input frame is resized to the checkpoint's training resolution, its depth predicted
+and resized back (through the disparity) to the frame's own size, then written as
+``<out>/<name>_depth.npy`` (float32 metres, up to the unknown monocular scale) and
+``<out>/<name>_depth.png`` (magma on disparity, scaled to its 95th percentile, as
+Monodepth2's ``test_simple.py``). Video frames are named ``<video>_<%06d>``.
+
+The dual-encoder model needs a semantic map per frame: ``semantics`` is a folder holding
+a trainId PNG with each image's file name (for a video: ``%06d.png`` per frame index).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+from tqdm.auto import tqdm
+
+from sdjax.data.kitti.errors import DataError
+from sdjax.data.kitti.io import read_image, read_labels
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+
+
+def _frames(inputs) -> Iterator[tuple[str, Path, int | None]]:
+    """``(name, file, frame index or None)`` for every frame of the inputs."""
+    for item in map(Path, inputs):
+        if item.is_dir():
+            files = sorted(p for p in item.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            if not files:
+                raise DataError(item, f"no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+            for p in files:
+                yield p.stem, p, None
+        elif item.suffix.lower() in VIDEO_SUFFIXES:
+            if not item.is_file():
+                raise DataError(item, "video not found")
+            cap = cv2.VideoCapture(str(item))
+            count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            cap.release()
+            if count <= 0:
+                raise DataError(item, "not a readable video (no frames)")
+            for i in range(count):
+                yield f"{item.stem}_{i:06d}", item, i
+        elif item.is_file() and item.suffix.lower() in IMAGE_SUFFIXES:
+            yield item.stem, item, None
+        elif not item.exists():
+            raise DataError(item, "input not found")
+        else:
+            raise DataError(item, f"not an image ({', '.join(IMAGE_SUFFIXES)}), a video "
+                                  f"({', '.join(VIDEO_SUFFIXES)}) or a folder of images")
+
+
+class _Video:
+    def __init__(self):
+        self.path, self.cap, self.next = None, None, 0
+
+    def read(self, path: Path, index: int) -> np.ndarray:
+        if self.path != path or index != self.next:
+            if self.cap is not None:
+                self.cap.release()
+            self.cap, self.path = cv2.VideoCapture(str(path)), path
+            self.cap.set(cv2.CAP_PROP_POS_FRAMES, index)
+        ok, frame = self.cap.read()
+        if not ok:
+            raise DataError(path, f"could not decode frame {index}")
+        self.next = index + 1
+        return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
+
+
+def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 4, show_progress: bool = True) -> list[Path]:
+    """Writes the depth of every input frame under ``out``; returns the ``.npy`` paths."""
+    from sdjax.data.synthetic.preview import depth_colour
+    from sdjax.evaluation.depth import resize_to
+    from sdjax.evaluation.inference import predict_depths
+    from sdjax.train.checkpoint import load_trained
+
+    model, params, config, _ = load_trained(checkpoint)
+    needs_semantics = config.depth.semantic_encoder
+    if needs_semantics and semantics is None:
+        raise ValueError(f"--checkpoint {checkpoint}: this model has a semantic encoder and needs a semantic map "
+                         "per image: pass --semantics DIR (a trainId PNG per image, same file name; for a video "
+                         "%06d.png per frame), or use a checkpoint trained with depth.semantic_encoder=false")
+    frames = list(_frames(inputs))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    video = _Video()
+    written = []
+    bar = tqdm(total=len(frames), desc="predict", unit="image", disable=not show_progress)
+    for start in range(0, len(frames), batch_size):
+        chunk = frames[start : start + batch_size]
+        images, labels, sizes = [], [], []
+        for name, path, index in chunk:
+            image = read_image(path) if index is None else video.read(path, index)
+            sizes.append(image.shape[:2])
+            images.append(cv2.resize(image, (config.width, config.height), interpolation=cv2.INTER_AREA))
+            if needs_semantics:
+                sem_path = Path(semantics) / (f"{index:06d}.png" if index is not None else f"{path.stem}.png")
+                lab = read_labels(sem_path, image.shape[:2]).astype(np.uint8)
+                labels.append(cv2.resize(lab, (config.width, config.height), interpolation=cv2.INTER_NEAREST_EXACT))
+        depth = predict_depths(model, params, np.stack(images), np.stack(labels) if labels else None,
+                               batch_size=batch_size)
+        for (name, _, _), d, size in zip(chunk, depth, sizes):
+            d = resize_to(d, size).astype(np.float32)
+            np.save(out / f"{name}_depth.npy", d)
+            cv2.imwrite(str(out / f"{name}_depth.png"), cv2.cvtColor(depth_colour(d), cv2.COLOR_RGB2BGR))
+            written.append(out / f"{name}_depth.npy")
+        bar.update(len(chunk))
+    bar.close()
+    return written

@@ -1,0 +1,101 @@
+"""Depth metrics: hand-computed values, perfect predictions, scale invariance, crop and cap."""
+
+import numpy as np
+import pytest
+
+from sdjax.evaluation import compute_errors, crop_mask, evaluate_depth
+from sdjax.evaluation.depth import resize_to
+
+
+def test_metrics_by_hand():
+    gt = np.array([2.0, 4.0, 10.0, 20.0])
+    pred = np.array([2.0, 5.0, 8.0, 30.0])
+    e = compute_errors(gt, pred)
+    assert e["abs_rel"] == pytest.approx((0 + 0.25 + 0.2 + 0.5) / 4)
+    assert e["sq_rel"] == pytest.approx((0 + 1 / 4 + 4 / 10 + 100 / 20) / 4)
+    assert e["rmse"] == pytest.approx(np.sqrt((0 + 1 + 4 + 100) / 4))
+    assert e["rmse_log"] == pytest.approx(np.sqrt(np.mean(np.log([1, 5 / 4, 8 / 10, 30 / 20]) ** 2)))
+    # max ratios 1, 1.25, 1.25, 1.5: "< 1.25" holds for the first only.
+    assert (e["a1"], e["a2"], e["a3"]) == (0.25, 1.0, 1.0)
+
+
+def _scene(rng, n=3, shape=(40, 120)):
+    gt = [rng.uniform(2, 70, shape) for _ in range(n)]
+    for g in gt:
+        g[rng.random(shape) < 0.3] = 0  # sparse
+    pred = [np.abs(g + rng.normal(0, 2, shape)) + 1 for g in gt]
+    return pred, gt
+
+
+def test_perfect_prediction():
+    rng = np.random.default_rng(0)
+    _, gt = _scene(rng)
+    r = evaluate_depth([np.where(g > 0, g, 5.0) for g in gt], gt)
+    assert r["abs_rel"] == pytest.approx(0, abs=1e-12) and r["rmse"] == pytest.approx(0, abs=1e-9)
+    assert (r["a1"], r["a2"], r["a3"]) == (1.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("scaling", ["median", "global"])
+def test_scaling_makes_metrics_scale_invariant(scaling):
+    rng = np.random.default_rng(1)
+    pred, gt = _scene(rng)
+    a = evaluate_depth(pred, gt, scaling=scaling)
+    b = evaluate_depth([p * 37.5 for p in pred], gt, scaling=scaling)
+    for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"):
+        assert b[k] == pytest.approx(a[k], rel=1e-9)
+    c = evaluate_depth([p * 37.5 for p in pred], gt, scaling="none")
+    assert c["abs_rel"] > 5 * a["abs_rel"]
+
+
+def test_median_scaling_is_per_image():
+    gt = [np.full((10, 10), 10.0), np.full((10, 10), 10.0)]
+    pred = [np.full((10, 10), 1.0), np.full((10, 10), 3.0)]
+    assert evaluate_depth(pred, gt, crop="none")["abs_rel"] == pytest.approx(0)
+    r = evaluate_depth(pred, gt, crop="none", scaling="global")  # one ratio: 10 / median(1, 3) = 5
+    assert r["abs_rel"] == pytest.approx(np.mean([0.5, 0.5]))
+
+
+def test_garg_crop_and_cap_select_the_documented_pixels():
+    m = crop_mask(375, 1242)
+    rows, cols = np.nonzero(m)
+    # Monodepth2: int32(0.40810811 * 375) = 153 ... int32(0.99189189 * 375) = 371 (exclusive).
+    assert (rows.min(), rows.max() + 1, cols.min(), cols.max() + 1) == (153, 371, 44, 1197)
+    assert crop_mask(5, 7, "none").all()
+    # A wrong prediction outside the crop, or where gt is beyond 80 m, does not count.
+    gt = np.full((375, 1242), 10.0)
+    gt[200, 500] = 90.0
+    pred = np.where(m, 10.0, 1000.0)
+    pred[200, 500] = 1.0
+    assert evaluate_depth([pred], [gt], scaling="none")["abs_rel"] == pytest.approx(0)
+    # Predictions are capped at 80 m after scaling.
+    far = evaluate_depth([np.full((4, 4), 500.0)], [np.full((4, 4), 79.0)], crop="none", scaling="none")
+    assert far["abs_rel"] == pytest.approx(1 / 79)
+
+
+def test_resize_goes_through_disparity():
+    depth = np.array([[1.0, 4.0]])
+    up = resize_to(depth, (1, 4))
+    # Linear in disparity (1 and 0.25), not in depth.
+    assert up[0, 1] == pytest.approx(1 / (0.75 * 1 + 0.25 * 0.25), rel=1e-5)
+
+
+def test_per_class_and_dynamic_breakdown():
+    gt = np.full((8, 8), 10.0)
+    pred = np.full((8, 8), 10.0)
+    pred[:, :2] = 20.0  # wrong on the "car" columns
+    labels = np.full((8, 8), 0)
+    labels[:, :2] = 13
+    dyn = labels == 13
+    r = evaluate_depth([pred], [gt], crop="none", scaling="none", semantics=[labels], dynamic=[dyn])
+    assert r["per_class"]["road"]["abs_rel"] == 0 and r["per_class"]["car"]["abs_rel"] == pytest.approx(1.0)
+    assert r["per_class"]["car"]["pixels"] == 16 and set(r["per_class"]) == {"road", "car"}
+    assert r["dynamic"]["abs_rel"] == pytest.approx(1.0) and r["dynamic"]["pixels"] == 16
+
+
+def test_bad_inputs():
+    with pytest.raises(ValueError, match=r"2 predictions but 3 ground-truth maps"):
+        evaluate_depth([np.ones((2, 2))] * 2, [np.ones((2, 2))] * 3)
+    with pytest.raises(ValueError, match=r"image 0 has no ground truth"):
+        evaluate_depth([np.ones((2, 2))], [np.zeros((2, 2))])
+    with pytest.raises(ValueError, match=r"scaling must be one of"):
+        evaluate_depth([np.ones((2, 2))], [np.ones((2, 2))], scaling="mean")

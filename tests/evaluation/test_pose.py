@@ -1,0 +1,132 @@
+"""Pose metrics: snippet ATE, Umeyama, the KITTI odometry errors on the real sequence 09."""
+
+import cv2
+import numpy as np
+import pytest
+
+from sdjax.data.kitti import read_poses
+from sdjax.data.synthetic.world import load_kitti_poses
+from sdjax.evaluation import (align, ate_rmse, chain, evaluate_pose, kitti_errors, relative_poses, snippet_ate,
+                              umeyama, write_kitti, write_tum)
+
+
+def _translation(x):
+    T = np.eye(4)
+    T[:3, 3] = x
+    return T
+
+
+def _yaw(angle):
+    """A rotation about KITTI's vertical axis (camera y, pointing down)."""
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.array([0.0, angle, 0.0]))[0]
+    return T
+
+
+GT09 = load_kitti_poses("09")  # the real KITTI ground truth (package data, CC BY-NC-SA 3.0)
+
+
+def test_snippet_ate_by_hand():
+    gt = np.stack([_translation([1.0, 0, 0])] * 4)
+    pred = np.stack([_translation([1.0, 0, 0])] * 3 + [_translation([2.0, 0, 0])])
+    # Positions 0, 1, 2, 3, 4 against 0, 1, 2, 3, 5: scale 34 / 39, errors 0, -5, -10, -15, 14 (/ 39).
+    (ate,) = snippet_ate(gt, pred, 5)
+    assert ate == pytest.approx(np.sqrt(25 + 100 + 225 + 196) / 39 / 5)
+
+
+def test_ate_is_zero_on_itself_and_scale_invariant():
+    gt_rel = relative_poses(GT09[:60])
+    assert np.allclose(snippet_ate(gt_rel, gt_rel, 5), 0, atol=1e-12)
+    scaled = gt_rel.copy()
+    scaled[:, :3, 3] *= 0.013  # a monocular network's arbitrary scale
+    assert np.allclose(snippet_ate(gt_rel, scaled, 5), 0, atol=1e-10)
+    assert np.allclose(snippet_ate(gt_rel, scaled, 3), 0, atol=1e-10)
+    noisy = scaled.copy()
+    noisy[:, :3, 3] += np.random.default_rng(0).normal(0, 0.001, noisy[:, :3, 3].shape)
+    assert snippet_ate(gt_rel, noisy, 5).mean() > 1e-3
+
+
+def test_umeyama_recovers_a_similarity():
+    rng = np.random.default_rng(1)
+    src = rng.normal(size=(50, 3))
+    R = cv2.Rodrigues(np.array([0.3, -1.2, 0.5]))[0]
+    s, R_est, t = umeyama(src, 2.5 * src @ R.T + [1.0, -2.0, 3.0])
+    assert s == pytest.approx(2.5) and np.allclose(R_est, R) and np.allclose(t, [1, -2, 3])
+
+
+def test_trajectory_alignment():
+    T = GT09[:200]
+    S = _yaw(0.7) @ _translation([5.0, 1.0, -3.0])
+    pred = S @ T
+    pred[:, :3, 3] *= 0.1
+    assert ate_rmse(align(pred, T), T) == pytest.approx(0, abs=1e-8)
+    assert ate_rmse(align(pred, T, method="se3"), T) > 1.0
+    assert ate_rmse(pred, T) > 10
+
+
+def _segments(gt, lengths=range(100, 900, 100), step=10):
+    """The devkit's segments, written out the way its C++ loops are."""
+    dist = [0.0]
+    for i in range(1, len(gt)):
+        dist.append(dist[-1] + float(np.linalg.norm(gt[i, :3, 3] - gt[i - 1, :3, 3])))
+    out = []
+    for first in range(0, len(gt), step):
+        for length in lengths:
+            last = next((i for i in range(first, len(gt)) if dist[i] > dist[first] + length), None)
+            if last is not None:
+                out.append((first, last, length))
+    return out
+
+
+def test_kitti_errors_with_injected_drift_on_sequence_09():
+    gt = GT09
+    segments = _segments(gt)
+    assert len(segments) > 500
+    t, r, n = kitti_errors(gt, gt)
+    assert (t, r, n) == (pytest.approx(0, abs=1e-6), pytest.approx(0, abs=1e-4), len(segments))
+    # A heading drift of delta per frame about the world's vertical axis: the relative
+    # rotation over a segment from f to l is off by exactly (l - f) delta (a conjugated
+    # rotation keeps its angle), so r_err = delta (l - f) / length per segment.
+    delta = 1e-4
+    drifted = np.stack([_yaw(i * delta) @ T for i, T in enumerate(gt)])
+    expected_r = np.degrees(np.mean([delta * (l - f) / length for f, l, length in segments])) * 100
+    _, r, _ = kitti_errors(gt, drifted)
+    assert r == pytest.approx(expected_r, rel=1e-6)
+    # A scale error s in every translation: the error over a segment is (1 - s) times its
+    # relative translation, so t_err = |1 - s| |t_fl| / length.
+    s = 0.9
+    scaled = gt.copy()
+    scaled[:, :3, 3] *= s
+    expected_t = 100 * np.mean([abs(1 - s) * np.linalg.norm((np.linalg.inv(gt[f]) @ gt[l])[:3, 3]) / length
+                                for f, l, length in segments])
+    t, r, _ = kitti_errors(gt, scaled)
+    assert t == pytest.approx(expected_t, rel=1e-6) and r == pytest.approx(0, abs=1e-4)
+    # A Sim(3) alignment undoes the scale: the evaluation of the chained pairs sees none.
+    rel = relative_poses(scaled)
+    res = evaluate_pose(gt, rel)
+    assert res["t_err"] == pytest.approx(0, abs=1e-6) and res["ate_rmse"] == pytest.approx(0, abs=1e-6)
+    assert res["ate_5_mean"] == pytest.approx(0, abs=1e-9) and res["frames"] == len(gt)
+
+
+def test_evaluate_pose_counts_must_match():
+    with pytest.raises(ValueError, match=r"9 predicted pair poses for 12 ground-truth poses \(expected 11"):
+        evaluate_pose(GT09[:12], relative_poses(GT09[:10]))
+
+
+def test_chain_inverts_relative_poses():
+    T = GT09[:30]
+    np.testing.assert_allclose(T[0] @ chain(relative_poses(T)), T, atol=1e-9)
+
+
+def test_trajectory_files(tmp_path):
+    T = GT09[:20]
+    np.testing.assert_allclose(read_poses(write_kitti(tmp_path / "a.txt", T)), T, atol=1e-8)
+    rows = np.loadtxt(write_tum(tmp_path / "a_tum.txt", T))
+    assert rows.shape == (20, 8)
+    np.testing.assert_allclose(rows[:, 0], np.arange(20) * 0.1)
+    np.testing.assert_allclose(rows[:, 1:4], T[:, :3, 3], atol=1e-6)
+    for (qx, qy, qz, qw), R in zip(rows[:, 4:], T[:, :3, :3]):
+        axis_angle = cv2.Rodrigues(R)[0].ravel()
+        half = np.linalg.norm(axis_angle) / 2
+        np.testing.assert_allclose([qx, qy, qz], np.sin(half) * axis_angle / max(2 * half, 1e-12), atol=1e-6)
+        assert qw == pytest.approx(np.cos(half), abs=1e-6)
