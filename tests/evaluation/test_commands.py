@@ -1,0 +1,171 @@
+"""``sdjax predict`` and ``sdjax eval`` on a small model trained here, and their bad inputs."""
+
+import dataclasses
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from sdjax.cli import main
+from sdjax.data.synthetic.dataset import SplitSpec, make_split
+from sdjax.evaluation.pose import write_kitti
+from sdjax.train import Checkpoints, create, train
+from tests.train.tiny import TINY
+
+CONFIG = dataclasses.replace(TINY, steps=150, lr=1e-3, checkpoint_every=150, log_every=50,
+                             data=dataclasses.replace(TINY.data, train_drives=4, frames_per_drive=12, flip=False,
+                                                      color_jitter=False))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    workdir = tmp_path_factory.mktemp("trained")
+    train(CONFIG, workdir, show_progress=False)
+    return workdir
+
+
+@pytest.fixture(scope="module")
+def test_frames(tmp_path_factory):
+    """Three held-out frames at twice the training size, as PNG files, with their labels."""
+    folder = tmp_path_factory.mktemp("frames")
+    drive = make_split("test", SplitSpec(1, 5, 2 * CONFIG.height, 2 * CONFIG.width))[0]
+    (folder / "images").mkdir()
+    (folder / "semantics").mkdir()
+    frames = [drive.frame(i) for i in (0, 2, 4)]
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(folder / "images" / f"f{i}.png"),
+                    cv2.cvtColor((f["rgb"] * 255).round().astype(np.uint8), cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(folder / "semantics" / f"f{i}.png"), f["semantics"].astype(np.uint8))
+    return folder, frames
+
+
+def _rank_correlation(a, b):
+    ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def test_predict_writes_depth_that_follows_the_ground_truth(trained, test_frames, tmp_path, capsys):
+    folder, frames = test_frames
+    out = tmp_path / "pred"
+    assert main(["predict", str(folder / "images"), "--checkpoint", str(trained), "--semantics",
+                 str(folder / "semantics"), "--out", str(out), "--no-progress"]) == 0
+    assert "wrote 3 depth maps" in capsys.readouterr().out
+    scores = []
+    for i, f in enumerate(frames):
+        depth = np.load(out / f"f{i}_depth.npy")
+        assert depth.shape == f["depth"].shape and depth.dtype == np.float32
+        png = cv2.imread(str(out / f"f{i}_depth.png"))
+        assert png.shape == (*f["depth"].shape, 3)
+        valid = f["depth"] > 0
+        scores.append(_rank_correlation(depth[valid], f["depth"][valid]))
+    # The same frames through the untrained network, as a floor (it scores about 0).
+    from sdjax.evaluation.inference import predict_depths
+
+    model, untrained = create(CONFIG)
+    small = [cv2.resize(f[k], (CONFIG.width, CONFIG.height), interpolation=cv2.INTER_NEAREST)
+             for f in frames for k in ("rgb", "semantics", "depth")]
+    base = predict_depths(model, untrained.params, np.stack(small[0::3]), np.stack(small[1::3]).astype(np.int32))
+    floor = [_rank_correlation(b[g > 0], g[g > 0]) for b, g in zip(base, small[2::3])]
+    assert min(scores) > 0.2 and min(scores) > max(floor) + 0.15, (scores, floor)
+
+
+def test_predict_video(trained, test_frames, tmp_path):
+    folder, frames = test_frames
+    video = tmp_path / "drive.avi"
+    H, W = frames[0]["depth"].shape
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (W, H))
+    for f in frames:
+        writer.write(cv2.cvtColor((f["rgb"] * 255).astype(np.uint8), cv2.COLOR_RGB2BGR))
+    writer.release()
+    sem = tmp_path / "sem"
+    sem.mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(sem / f"{i:06d}.png"), f["semantics"].astype(np.uint8))
+    out = tmp_path / "out"
+    assert main(["predict", str(video), "--checkpoint", str(trained), "--semantics", str(sem), "--out", str(out),
+                 "--no-progress"]) == 0
+    assert sorted(p.name for p in out.glob("*.npy")) == [f"drive_{i:06d}_depth.npy" for i in range(3)]
+
+
+def _usage_error(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_predict_bad_inputs(trained, test_frames, tmp_path, capsys):
+    folder, _ = test_frames
+    images = str(folder / "images")
+    err = _usage_error(["predict", images, "--checkpoint", str(trained), "--out", str(tmp_path)], capsys)
+    assert "this model has a semantic encoder and needs a semantic map per image: pass --semantics DIR" in err
+    err = _usage_error(["predict", images, "--checkpoint", str(tmp_path / "nope"), "--out", str(tmp_path)], capsys)
+    assert f"--checkpoint {tmp_path / 'nope'}: no such directory" in err
+    (tmp_path / "empty").mkdir()
+    err = _usage_error(["predict", images, "--checkpoint", str(tmp_path / "empty"), "--out", str(tmp_path)], capsys)
+    assert "holds no checkpoint" in err
+    bad = tmp_path / "broken.png"
+    bad.write_bytes(b"no image here")
+    err = _usage_error(["predict", str(bad), "--checkpoint", str(trained), "--semantics", str(folder / "semantics"),
+                        "--out", str(tmp_path)], capsys)
+    assert f"{bad}: not a readable image" in err
+
+
+def test_checkpoint_of_another_model(tmp_path, capsys):
+    # The state of one architecture saved with the config of another.
+    _, state = create(TINY)
+    other = dataclasses.replace(TINY, depth=dataclasses.replace(TINY.depth, semantic_encoder=False))
+    ckpt = Checkpoints(tmp_path / "checkpoints", other)
+    ckpt.save(state, force=True)
+    ckpt.close()
+    err = _usage_error(["eval", "depth", "--checkpoint", str(tmp_path), "--no-progress"], capsys)
+    assert "does not hold the model its config describes" in err
+
+
+def test_eval_depth_and_pose_on_synthetic(trained, tmp_path, capsys):
+    depth_json, pose_json = tmp_path / "depth.json", tmp_path / "pose.json"
+    assert main(["eval", "depth", "--checkpoint", str(trained), "--drives", "1", "--frames", "6", "--json",
+                 str(depth_json), "--figure", str(tmp_path / "depth.png"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "| abs_rel |" in out.replace(" abs_rel ", " abs_rel ") and "moving-object pixels" in out
+    d = json.loads(depth_json.read_text())
+    assert {"abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3", "per_class"} <= set(d)
+    assert 0 < d["abs_rel"] < 0.5 and d["images"] == 6 and "road" in d["per_class"]
+    assert cv2.imread(str(tmp_path / "depth.png")).shape[1] == 4 * CONFIG.width
+    assert main(["eval", "pose", "--checkpoint", str(trained), "--frames", "20", "--json", str(pose_json),
+                 "--out", str(tmp_path / "traj"), "--no-progress"]) == 0
+    p = json.loads(pose_json.read_text())
+    assert {"ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err"} <= set(p)
+    assert np.isfinite(p["ate_5_mean"]) and p["ate_5_mean"] > 0
+    assert (tmp_path / "traj" / "synthetic_1_trajectory.png").is_file()
+    assert len((tmp_path / "traj" / "synthetic_1_pred.txt").read_text().splitlines()) == 20
+
+
+def test_eval_precomputed_predictions(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(1, 60, (3, 20, 60)).astype(np.float32)
+    np.savez(tmp_path / "gt.npz", data=gt)
+    np.save(tmp_path / "disp.npy", 0.5 / gt)  # a perfect prediction up to scale
+    out = tmp_path / "d.json"
+    assert main(["eval", "depth", "--pred-disps", str(tmp_path / "disp.npy"), "--gt", str(tmp_path / "gt.npz"),
+                 "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["abs_rel"] == pytest.approx(0, abs=1e-6)
+    np.save(tmp_path / "disp2.npy", 0.5 / gt[:2])
+    err = _usage_error(["eval", "depth", "--pred-disps", str(tmp_path / "disp2.npy"), "--gt", str(tmp_path / "gt.npz")],
+                       capsys)
+    assert "holds 2 predictions but --gt" in err and "holds 3 ground-truth maps" in err
+    from sdjax.data.synthetic.world import load_kitti_poses
+
+    T = load_kitti_poses("10")[:120]
+    write_kitti(tmp_path / "gt.txt", T)
+    pred = T.copy()
+    pred[:, :3, 3] *= 0.5
+    write_kitti(tmp_path / "pred.txt", pred)
+    assert main(["eval", "pose", "--pred", str(tmp_path / "pred.txt"), "--gt", str(tmp_path / "gt.txt"), "--json",
+                 str(tmp_path / "p.json")]) == 0
+    p = json.loads((tmp_path / "p.json").read_text())
+    assert p["ate_5_mean"] == pytest.approx(0, abs=1e-6) and p["ate_rmse"] == pytest.approx(0, abs=1e-5)
+    write_kitti(tmp_path / "short.txt", T[:100])
+    err = _usage_error(["eval", "pose", "--pred", str(tmp_path / "short.txt"), "--gt", str(tmp_path / "gt.txt")], capsys)
+    assert "has 100 poses but --gt" in err and "has 120" in err
