@@ -27,6 +27,17 @@ _count = _int_at_least(1)
 
 
 def _demo(args: argparse.Namespace) -> int:
+    from sdjax.config import load_config
+    from sdjax.evaluation.report import main_job
+
+    config = load_config(args.config, args.set)
+    report = main_job(args.workdir, config, depth_drives=args.depth_drives, depth_frames=args.depth_frames,
+                      pose_frames=args.pose_frames, show_progress=not args.no_progress)
+    print(f"\nreport: {report}")
+    return 0
+
+
+def _geometry_demo(args: argparse.Namespace) -> int:
     from sdjax.demo import run_geometry_demo
 
     summary = run_geometry_demo(args.workdir, height=args.height, width=args.width)
@@ -175,14 +186,31 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     demo = sub.add_parser(
         "demo",
+        help="the main job: train on the synthetic world, evaluate on held-out drives, write a report",
+        description="Trains the small config on the built-in synthetic world (about 11 minutes on 2 CPU cores), "
+        "evaluates depth and pose on held-out drives next to trivial baselines, and writes WORKDIR/report.md "
+        "with tables and figures. Rerunning resumes from the latest checkpoint.",
+    )
+    demo.add_argument("--workdir", default="runs/demo", help="output folder (default: runs/demo)")
+    demo.add_argument("--config", default="synthetic_small", help="config name or file (default: synthetic_small)")
+    demo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a config field, e.g. --set steps=100 (repeatable)")
+    demo.add_argument("--depth-drives", type=_count, default=2, help="held-out drives for depth (default: 2)")
+    demo.add_argument("--depth-frames", type=_count, default=24, help="frames per depth drive (default: 24)")
+    demo.add_argument("--pose-frames", type=_int_at_least(5), default=150,
+                      help="frames of the held-out pose drive (default: 150, about 150 m)")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bars")
+    demo.set_defaults(func=_demo)
+    geo = sub.add_parser(
+        "geometry-demo",
         help="warp an analytic street scene with its exact depth and pose (geometry check)",
         description="Renders three frames of an analytic street scene, warps t-1 and t+1 "
         "into t with reproject + bilinear sampling, and writes a figure and JSON summary.",
     )
-    demo.add_argument("--workdir", default="runs/demo", help="output folder (default: runs/demo)")
-    demo.add_argument("--height", type=_image_size, default=96, help="image height (default: 96)")
-    demo.add_argument("--width", type=_image_size, default=320, help="image width (default: 320)")
-    demo.set_defaults(func=_demo)
+    geo.add_argument("--workdir", default="runs/geometry_demo", help="output folder (default: runs/geometry_demo)")
+    geo.add_argument("--height", type=_image_size, default=96, help="image height (default: 96)")
+    geo.add_argument("--width", type=_image_size, default=320, help="image width (default: 320)")
+    geo.set_defaults(func=_geometry_demo)
 
     synth = sub.add_parser("synth", help="the synthetic driving world")
     synth_sub = synth.add_subparsers(dest="synth_command", metavar="COMMAND", required=True)

@@ -1,4 +1,4 @@
-"""The CLI: help text, argument errors, and the geometry demo end to end."""
+"""The CLI: help text, argument errors, the geometry demo and the main job end to end."""
 
 import json
 import subprocess
@@ -18,7 +18,7 @@ def test_help_lists_commands(capsys):
 
 def test_bad_argument_is_named(capsys):
     with pytest.raises(SystemExit) as e:
-        cli.main(["demo", "--height", "three"])
+        cli.main(["geometry-demo", "--height", "three"])
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert "--height" in err and "'three'" in err
@@ -26,7 +26,7 @@ def test_bad_argument_is_named(capsys):
 
 def test_demo_warps_the_static_scene(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "sdjax", "demo", "--workdir", str(tmp_path)],
+        [sys.executable, "-m", "sdjax", "geometry-demo", "--workdir", str(tmp_path)],
         capture_output=True, text=True, timeout=300,
     )
     assert out.returncode == 0, out.stderr
@@ -39,3 +39,26 @@ def test_demo_warps_the_static_scene(tmp_path):
         assert s["label_agreement_static"] > 0.9  # the thin poles' edges disagree
         # ... but not the car, which moves on its own.
         assert s["l1_warped_moving_car"] > 2 * s["l1_warped_static"]
+
+
+def test_main_job_writes_the_report(tmp_path):
+    """``sdjax demo`` end to end, shrunk: a few steps of a tiny model, small evaluations."""
+    sets = ["steps=3", "height=48", "width=160", "depth.width=0.125", "pose_width=0.125", "data.train_drives=1",
+            "data.frames_per_drive=5", "log_every=1", "checkpoint_every=3"]
+    out = subprocess.run(
+        [sys.executable, "-m", "sdjax", "demo", "--workdir", str(tmp_path), "--depth-drives", "1", "--depth-frames", "3",
+         "--pose-frames", "8", "--no-progress", *[a for s in sets for a in ("--set", s)]],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    report = tmp_path / "report.md"
+    assert f"report: {report}" in out.stdout
+    text = report.read_text()
+    for needle in ("## Depth", "| sdjax |", "| constant depth (baseline) |", "than the constant baseline",
+                   "## Pose", "| Mean Odom. (baseline) |", "Trained to step 3"):
+        assert needle in text, needle
+    for figure in ("depth.png", "loss.png", "synthetic_1_trajectory.png"):
+        assert (tmp_path / "figures" / figure).stat().st_size > 5_000
+        assert f"figures/{figure}" in text
+    depth = json.loads((tmp_path / "eval_depth.json").read_text())
+    assert f"{depth['abs_rel']:.3f}" in text  # the table shows the measured numbers

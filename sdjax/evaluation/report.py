@@ -1,0 +1,122 @@
+"""The main job: train on the synthetic world, evaluate on held-out drives, write a report.
+
+``main_job(workdir, config)`` trains (resuming if ``workdir`` holds a run), scores depth
+against the dense ground truth of held-out drives next to a trivial baseline (a constant
+depth map, median-scaled like the model: what a network that learned nothing scores) and
+pose next to the paper's "Mean Odom." baseline (every step the mean ground-truth motion),
+and writes ``<workdir>/report.md`` with the tables, a depth figure, a trajectory figure and
+the loss curve.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sdjax.evaluation import depth as D
+from sdjax.evaluation import pose as P
+
+
+def _loss_curve(metrics_path: Path, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
+    steps = [r["step"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3), dpi=110)
+    ax.plot(steps, [r["loss"] for r in rows], label="total")
+    ax.plot(steps, [r["img"] for r in rows if "img" in r], label="L_img")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.savefig(out, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+def _mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
+    """The paper's "Mean Odom." baseline: every adjacent pair moves by the mean ground-truth
+    pair motion (translation and rotation vector averaged)."""
+    import cv2
+
+    rel = P.relative_poses(T_w_c)
+    T = np.eye(4)
+    T[:3, 3] = rel[:, :3, 3].mean(0)
+    T[:3, :3] = cv2.Rodrigues(np.mean([cv2.Rodrigues(R)[0].ravel() for R in rel[:, :3, :3]], axis=0))[0]
+    return np.repeat(T[None], len(rel), axis=0)
+
+
+def main_job(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
+             show_progress: bool = True) -> Path:
+    """Runs the whole job; returns the path of ``report.md``."""
+    from sdjax.evaluation.run import eval_depth, eval_pose, synthetic_drives
+    from sdjax.train import train
+
+    workdir = Path(workdir)
+    t0 = time.perf_counter()
+    last = train(config, workdir, show_progress=show_progress)
+    train_s = time.perf_counter() - t0
+    figures = workdir / "figures"
+    depth = eval_depth(workdir, drives=depth_drives, frames=depth_frames, figure=figures / "depth.png",
+                       json_path=workdir / "eval_depth.json", show_progress=show_progress)
+    frames = [d.frame(i) for d in synthetic_drives(config, drives=depth_drives, frames=depth_frames)
+              for i in range(depth_frames)]
+    gts = [f["depth"] for f in frames]
+    constant = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none",
+                                dynamic=[f["dynamic"] for f in frames])
+    pose = eval_pose(workdir, frames=pose_frames, out_dir=figures, json_path=workdir / "eval_pose.json",
+                     show_progress=show_progress)
+    (drive,) = synthetic_drives(config, drives=1, frames=pose_frames)
+    T_gt = drive.world.T_w_c.astype(np.float64)
+    mean_odom = P.evaluate_pose(T_gt, _mean_odometry(T_gt))
+    mean_odom.pop("trajectory")
+    curve = _loss_curve(workdir / "metrics.jsonl", figures / "loss.png")
+    gain = 1 - depth["abs_rel"] / constant["abs_rel"]
+    (workdir / "report.md").write_text(_render(config, last, train_s, depth, constant, pose, mean_odom, gain,
+                                               depth_drives, depth_frames, pose_frames, curve, workdir))
+    return workdir / "report.md"
+
+
+def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth_drives, depth_frames, pose_frames,
+            curve, workdir) -> str:
+    rel = lambda p: Path(p).resolve().relative_to(workdir.resolve()).as_posix()  # noqa: E731
+    seq = next(iter(pose["sequences"].values()))
+    lines = [
+        "# sdjax: training and evaluation on the synthetic world", "",
+        f"Config: {config.height}x{config.width}, batch {config.batch_size}, {config.steps} steps, lr {config.lr}, "
+        f"depth-network width {config.depth.width} ({'dual encoder' if config.depth.semantic_encoder else 'RGB only'}), "
+        f"loss terms {', '.join(config.loss.terms)}; {config.data.train_drives} training drives x "
+        f"{config.data.frames_per_drive} frames, label noise {config.data.semantic_noise}. "
+        f"Trained to step {last.get('step', config.steps)} (final loss {last.get('loss', float('nan')):.4f}) in "
+        f"{train_s / 60:.1f} min on {platform.machine()} (this invocation; a resumed run counts only its own steps).", "",
+        "## Depth", "",
+        f"{depth['images']} frames of {depth_drives} held-out drives, dense exact ground truth, per-image median "
+        "scaling, depth in (1e-3, 80) m, no crop.", "",
+        D.format_table({"sdjax": depth, "constant depth (baseline)": constant}), "",
+        f"The model's abs_rel is **{100 * abs(gain):.0f}% {'lower' if gain > 0 else 'higher (worse)'}** than the "
+        f"constant baseline's ({depth['abs_rel']:.3f} vs {constant['abs_rel']:.3f}).", "",
+    ]
+    if "dynamic" in depth:
+        lines += ["On moving-object pixels only:", "",
+                  D.format_table({"sdjax": depth["dynamic"], "constant depth (baseline)": constant["dynamic"]}), ""]
+    if depth.get("per_class"):
+        top = sorted(depth["per_class"].items(), key=lambda kv: -kv[1]["pixels"])[:8]
+        lines += ["Per class (the 8 largest):", "", D.format_table(dict(top)), ""]
+    lines += [f"![depth]({rel(depth['figure'])})", "",
+              "Columns: image, prediction (median-scaled), ground truth, abs-rel error (black 0, yellow >= 0.3).", "",
+              "## Pose", "",
+              f"One held-out drive of {pose_frames} frames; snippet ATE as SfMLearner (the paper's Table 2), the "
+              "chained trajectory after a Sim(3) alignment.", "",
+              P.format_table({"sdjax": seq, "Mean Odom. (baseline)": mean_odom}), "",
+              f"![trajectory]({rel(seq['figure'])})", "",
+              "## Training", "", f"![loss]({rel(curve)})", "",
+              "Reproduce: `sdjax demo --workdir DIR` (the same config: `sdjax train --config synthetic_small`, then "
+              "`sdjax eval depth` and `sdjax eval pose` with `--checkpoint DIR`).", ""]
+    return "\n".join(lines)
