@@ -187,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser(
         "demo",
         help="the main job: train on the synthetic world, evaluate on held-out drives, write a report",
-        description="Trains the small config on the built-in synthetic world (about 11 minutes on 2 CPU cores), "
+        description="Trains the small config on the built-in synthetic world (about 8 minutes on 2 CPU cores), "
         "evaluates depth and pose on held-out drives next to trivial baselines, and writes WORKDIR/report.md "
         "with tables and figures. Rerunning resumes from the latest checkpoint.",
     )

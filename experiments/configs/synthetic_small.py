@@ -3,7 +3,7 @@
     sdjax train --config synthetic_small --workdir runs/synthetic_small
 
 The paper's losses and weights, dual encoder, at 64 x 208 with the networks slimmed to a
-quarter of their widths; 600 steps (about 11 minutes on 2 CPU cores) at a learning rate
+quarter of their widths; 600 steps (about 8 minutes on 2 CPU cores) at a learning rate
 of 1e-3 instead of the paper's 2e-4, which is meant for 200K steps.
 """
 
