@@ -33,6 +33,16 @@ def _jitted(kind: str, model: Model):
     return _JITTED[key][1]
 
 
+def jitted_depth(model: Model):
+    """The jitted depth function ``(params, images [N,H,W,3], semantics [N,H,W]) -> depth [N,H,W]``."""
+    return _jitted("depth", model)
+
+
+def jitted_pose(model: Model):
+    """The jitted pose function ``(params, stacks [N,3,H,W,3]) -> T_src_tgt [N,2,4,4]``."""
+    return _jitted("pose", model)
+
+
 def predict_depths(model: Model, params, images, semantics=None, *, batch_size: int = 8, progress=None) -> np.ndarray:
     """``[N, H, W, 3]`` images (and ``[N, H, W]`` trainIds for the dual encoder) -> ``[N, H, W]`` depth.
 

@@ -1,0 +1,131 @@
+"""Benchmark: the jitted train step, depth and pose inference, FLOP/s, memory.
+
+    python experiments/bench.py --height 128 --width 416 --batch 4 --json runs/bench.json
+    python experiments/bench.py --height 256 --width 832 --batch 1 2 4 8 --steps 3
+
+For each batch size: the train step of a config (default ``kitti_eigen``: the paper's
+model, dual encoder, depth on three frames, all losses at four scales) after compilation
+(compile time reported separately), its median, snippets/s, GFLOP/s from XLA's cost
+analysis and the fraction of the device's fp32 peak; depth inference (one image, the
+dual-encoder depth network) and pose inference (one 3-frame stack) latency; peak memory
+(GPU: the allocator's peak; CPU: the process's maximum resident set). Prints a markdown
+table and writes JSON (``step_median_s``, ``infer_median_ms`` and the rest per row).
+Runs unchanged on a GPU.
+
+The CPU peak is cores x clock x FP32 FLOPs per cycle (64 for AVX-512 with two FMA units,
+override with ``--peak-gflops``); it is an upper bound no convolution code reaches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import resource
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from sdjax.config import load_config
+from sdjax.data.pipeline import SyntheticSource
+from sdjax.evaluation.inference import jitted_depth, jitted_pose
+from sdjax.train import create, make_train_step, shard
+
+
+def _cpu_peak_gflops() -> float:
+    try:
+        mhz = max(float(line.split(":")[1]) for line in open("/proc/cpuinfo") if line.startswith("cpu MHz"))
+    except (OSError, ValueError):
+        return float("nan")
+    return (os.cpu_count() or 1) * mhz / 1e3 * 64
+
+
+def _peak_memory_mb() -> float:
+    stats = jax.devices()[0].memory_stats() or {}
+    if "peak_bytes_in_use" in stats:
+        return stats["peak_bytes_in_use"] / 2**20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+
+
+def _median_time(fn, runs: int) -> float:
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
+    cfg = dataclasses.replace(cfg, batch_size=batch, data=dataclasses.replace(
+        cfg.data, source="synthetic", train_drives=1, frames_per_drive=batch + 2, flip=False, color_jitter=False))
+    source = SyntheticSource(seed=0, drives=1, frames=batch + 2, height=cfg.height, width=cfg.width,
+                             semantic_noise=0.5, flip=False, jitter=False)
+    model, state = create(cfg)
+    state, host = shard(state, source.batch(0, batch))
+    t0 = time.perf_counter()
+    compiled = make_train_step(model).lower(state, host).compile()
+    compile_s = time.perf_counter() - t0
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    flops = float(cost.get("flops", float("nan")))
+    state, m = compiled(state, host)  # the first run allocates; not timed
+    jax.block_until_ready(m)
+    times = []
+    for _ in range(steps):
+        _, host = shard(state, source.batch(0, batch))
+        t0 = time.perf_counter()
+        state, m = compiled(state, host)
+        jax.block_until_ready(m)
+        times.append(time.perf_counter() - t0)
+    step_s = float(np.median(times))
+    images = source.batch(0, 1)
+    depth_fn, pose_fn = jitted_depth(model), jitted_pose(model)
+    x, s = images["images"][:, 1], images["semantics"][:, 1]
+    jax.block_until_ready(depth_fn(state.params, x, s))
+    jax.block_until_ready(pose_fn(state.params, images["images"]))
+    infer = _median_time(lambda: depth_fn(state.params, x, s), infer_runs)
+    pose = _median_time(lambda: pose_fn(state.params, images["images"]), infer_runs)
+    return {"height": cfg.height, "width": cfg.width, "batch": batch, "compile_s": compile_s, "step_median_s": step_s,
+            "snippets_per_s": batch / step_s, "gflop_per_step": flops / 1e9, "gflops": flops / 1e9 / step_s,
+            "peak_fraction": flops / 1e9 / step_s / peak, "infer_median_ms": infer * 1e3, "pose_median_ms": pose * 1e3,
+            "peak_memory_mb": _peak_memory_mb()}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", default="kitti_eigen", help="config name or file (default: kitti_eigen)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config overrides")
+    p.add_argument("--height", type=int, default=128)
+    p.add_argument("--width", type=int, default=416)
+    p.add_argument("--batch", type=int, nargs="+", default=[4])
+    p.add_argument("--steps", type=int, default=3, help="timed train steps per batch size (default: 3)")
+    p.add_argument("--infer-runs", type=int, default=10, help="timed inference runs (default: 10)")
+    p.add_argument("--peak-gflops", type=float, help="the device's fp32 peak (default: estimated on CPU)")
+    p.add_argument("--json", help="write the results here")
+    args = p.parse_args()
+    cfg = load_config(args.config, [*args.set, f"height={args.height}", f"width={args.width}"])
+    device = jax.devices()[0]
+    peak = args.peak_gflops or (_cpu_peak_gflops() if device.platform == "cpu" else float("nan"))
+    rows = [bench(cfg, b, args.steps, args.infer_runs, peak) for b in args.batch]
+    where = f"{device.device_kind} ({device.platform}), {platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}"
+    print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s\n")
+    print("| batch | compile (s) | step (s) | snippets/s | GFLOP/step | GFLOP/s | of peak | depth infer (ms) | "
+          "pose infer (ms) | peak memory (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['batch']} | {r['compile_s']:.1f} | {r['step_median_s']:.3f} | {r['snippets_per_s']:.2f} | "
+              f"{r['gflop_per_step']:.0f} | {r['gflops']:.0f} | {100 * r['peak_fraction']:.1f}% | "
+              f"{r['infer_median_ms']:.1f} | {r['pose_median_ms']:.1f} | {r['peak_memory_mb']:.0f} |")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"device": where, "config": args.config, "set": args.set,
+                                               "peak_gflops": peak, "results": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
