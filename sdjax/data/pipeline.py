@@ -26,7 +26,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sdjax.data.kitti.errors import DataError
-from sdjax.data.kitti.io import read_image, read_labels
+from sdjax.data.kitti.io import read_image, read_labels, resize_image, resize_labels
 from sdjax.data.kitti.layout import open_layout
 from sdjax.data.kitti.splits import read_split, read_static_frames, snippet_index
 from sdjax.data.semantics import IGNORE
@@ -258,11 +258,10 @@ class KittiSource(_Source):
         for f in (line.frame - 1, line.frame, line.frame + 1):
             image = read_image(self.layout.image_path(line.folder, f, line.side))
             native = image.shape[:2]
-            images.append(cv2.resize(image, (self.width, self.height), interpolation=cv2.INTER_AREA))
+            images.append(resize_image(image, self.height, self.width))
             if self.semantics:
                 lab = read_labels(self.layout.semantic_path(line.folder, f, line.side), native)
-                labels.append(cv2.resize(lab.astype(np.uint8), (self.width, self.height),
-                                         interpolation=cv2.INTER_NEAREST_EXACT).astype(np.int32))
+                labels.append(resize_labels(lab, self.height, self.width))
             else:
                 labels.append(np.full((self.height, self.width), IGNORE, np.int32))
         return np.stack(images), np.stack(labels), self._intrinsics(line, native)

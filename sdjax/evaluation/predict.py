@@ -20,7 +20,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sdjax.data.kitti.errors import DataError
-from sdjax.data.kitti.io import read_image, read_labels
+from sdjax.data.kitti.io import read_image, read_labels, resize_image, resize_labels
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -96,11 +96,10 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
         for name, path, index in chunk:
             image = read_image(path) if index is None else video.read(path, index)
             sizes.append(image.shape[:2])
-            images.append(cv2.resize(image, (config.width, config.height), interpolation=cv2.INTER_AREA))
+            images.append(resize_image(image, config.height, config.width))
             if needs_semantics:
                 sem_path = Path(semantics) / (f"{index:06d}.png" if index is not None else f"{path.stem}.png")
-                lab = read_labels(sem_path, image.shape[:2]).astype(np.uint8)
-                labels.append(cv2.resize(lab, (config.width, config.height), interpolation=cv2.INTER_NEAREST_EXACT))
+                labels.append(resize_labels(read_labels(sem_path, image.shape[:2]), config.height, config.width))
         depth = predict_depths(model, params, np.stack(images), np.stack(labels) if labels else None,
                                batch_size=batch_size)
         for (name, _, _), d, size in zip(chunk, depth, sizes):

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -34,15 +33,14 @@ class LazyFrames:
         return len(self.paths)
 
     def __getitem__(self, index):
-        from sdjax.data.kitti.io import read_image, read_labels
+        from sdjax.data.kitti.io import read_image, read_labels, resize_image, resize_labels
 
         if isinstance(index, slice):
             return np.stack([self[i] for i in range(*index.indices(len(self)))])
         path = self.paths[index]
         if self.labels:
-            lab = read_labels(path).astype(np.uint8)
-            return cv2.resize(lab, (self.width, self.height), interpolation=cv2.INTER_NEAREST_EXACT).astype(np.int32)
-        return cv2.resize(read_image(path), (self.width, self.height), interpolation=cv2.INTER_AREA)
+            return resize_labels(read_labels(path), self.height, self.width)
+        return resize_image(read_image(path), self.height, self.width)
 
 
 def synthetic_drives(config, *, drives: int, frames: int):

@@ -44,3 +44,15 @@ def read_labels(path, shape: tuple[int, int] | None = None) -> np.ndarray:
     if labels is None:
         raise DataError(path, "not a readable label map (corrupt or truncated?)")
     return check_labels(labels, path, shape).astype(np.int32)
+
+
+def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """``[H, W, 3]`` -> ``[height, width, 3]`` with area interpolation (the training resize)."""
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+
+
+def resize_labels(labels: np.ndarray, height: int, width: int) -> np.ndarray:
+    """``[H, W]`` trainIds -> ``[height, width]`` int32, nearest neighbour (OpenCV's exact,
+    pixel-centred variant), so no label is invented."""
+    return cv2.resize(np.asarray(labels, np.uint8), (width, height),
+                      interpolation=cv2.INTER_NEAREST_EXACT).astype(np.int32)
