@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from sdjax._checks import Contract
 
-__all__ = ["bilinear", "nearest"]
+__all__ = ["bilinear", "bilinear_label_agreement", "nearest"]
 
 
 def _in_bounds(u, v, h: int, w: int):
@@ -43,6 +43,17 @@ def bilinear(image, uv):
     image = c.floating("image", image, "H W C")
     uv = c.floating("uv", uv, "... 2")
     H, W, _ = image.shape
+    (iv0, iv1, iu0, iu1), (fu, fv) = _corners(uv, H, W)
+    fu, fv = fu[..., None].astype(image.dtype), fv[..., None].astype(image.dtype)
+    top = image[iv0, iu0] * (1 - fu) + image[iv0, iu1] * fu
+    bottom = image[iv1, iu0] * (1 - fu) + image[iv1, iu1] * fu
+    values = top * (1 - fv) + bottom * fv
+    return values, _in_bounds(uv[..., 0], uv[..., 1], H, W)
+
+
+def _corners(uv, H: int, W: int):
+    """The four neighbours' indices ``(v0, v1, u0, u1)`` and the weights ``(fu, fv)`` of
+    the upper ones, border-clamped."""
     u, v = uv[..., 0], uv[..., 1]
     uc = jnp.clip(u, 0, W - 1)
     vc = jnp.clip(v, 0, H - 1)
@@ -50,16 +61,39 @@ def bilinear(image, uv):
     # on the last column itself the weight of the upper corner is then exactly 1.
     u0 = jnp.clip(jnp.floor(uc), 0, max(W - 2, 0))
     v0 = jnp.clip(jnp.floor(vc), 0, max(H - 2, 0))
-    fu = (uc - u0)[..., None].astype(image.dtype)
-    fv = (vc - v0)[..., None].astype(image.dtype)
     iu0 = u0.astype(jnp.int32)
     iv0 = v0.astype(jnp.int32)
-    iu1 = jnp.minimum(iu0 + 1, W - 1)
-    iv1 = jnp.minimum(iv0 + 1, H - 1)
-    top = image[iv0, iu0] * (1 - fu) + image[iv0, iu1] * fu
-    bottom = image[iv1, iu0] * (1 - fu) + image[iv1, iu1] * fu
-    values = top * (1 - fv) + bottom * fv
-    return values, _in_bounds(u, v, H, W)
+    return (iv0, jnp.minimum(iv0 + 1, H - 1), iu0, jnp.minimum(iu0 + 1, W - 1)), (uc - u0, vc - v0)
+
+
+def bilinear_label_agreement(labels, uv, labels_tgt, *, dtype=jnp.float32):
+    r"""``<onehot(labels_tgt), bilinear(onehot(labels), uv)>`` without the one-hot maps.
+
+    The bilinearly interpolated one-hot of ``labels``, read at the class ``labels_tgt``:
+    the sum of the four corner weights whose label equals the target's. The same values
+    and ``uv``-gradients as ``bilinear`` on the one-hot image (to float rounding), with
+    four integer gathers instead of ``4 C`` float ones.
+
+    Args:
+      labels: ``[H, W]`` integer labels.
+      uv: ``[h, w, 2]`` pixel coordinates.
+      labels_tgt: ``[h, w]`` integer labels to compare with.
+      dtype: of the result.
+
+    Returns:
+      ``[h, w]`` agreement in [0, 1].
+    """
+    c = Contract("bilinear_label_agreement")
+    labels = c.integer("labels", labels, "H W")
+    uv = c.floating("uv", uv, "h w 2")
+    labels_tgt = c.integer("labels_tgt", labels_tgt, "h w")
+    H, W = labels.shape
+    (iv0, iv1, iu0, iu1), (fu, fv) = _corners(uv, H, W)
+    fu, fv = fu.astype(dtype), fv.astype(dtype)
+    same = lambda i, j: (labels[i, j] == labels_tgt).astype(dtype)  # noqa: E731
+    top = same(iv0, iu0) * (1 - fu) + same(iv0, iu1) * fu
+    bottom = same(iv1, iu0) * (1 - fu) + same(iv1, iu1) * fu
+    return top * (1 - fv) + bottom * fv
 
 
 def nearest(labels, uv):

@@ -94,3 +94,22 @@ def test_nearest_picks_the_closest_centre_and_replicates_the_border():
 def test_bilinear_keeps_float32():
     values, inb = bilinear(_image(), np.zeros((2, 2), np.float32))
     assert values.dtype == jnp.float32 and inb.dtype == jnp.bool_
+
+
+@given(st.integers(0, 2**31 - 1))
+def test_label_agreement_is_the_bilinear_onehot_at_the_target_class(seed):
+    from sdjax.sampling import bilinear_label_agreement
+
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, 4, size=(7, 9)).astype(np.int32)
+    labels[0, 0] = 255  # an ignore label: its one-hot is all zeros
+    uv = np.stack([rng.uniform(-2, 10, (5, 6)), rng.uniform(-2, 8, (5, 6))], -1)
+    target = rng.integers(0, 4, size=(5, 6)).astype(np.int32)
+    onehot = (labels[..., None] == np.arange(4)).astype(np.float64)
+
+    def via_onehot(uv):
+        return jnp.take_along_axis(bilinear(onehot, uv)[0], target[..., None], -1)[..., 0]
+
+    np.testing.assert_allclose(bilinear_label_agreement(labels, uv, target, dtype=jnp.float64), via_onehot(uv), atol=1e-12)
+    g = jax.grad(lambda uv: jnp.sum(bilinear_label_agreement(labels, uv, target, dtype=jnp.float64) ** 2))(uv)
+    np.testing.assert_allclose(g, jax.grad(lambda uv: jnp.sum(via_onehot(uv) ** 2))(uv), atol=1e-12)

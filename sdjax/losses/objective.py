@@ -24,7 +24,7 @@ from sdjax import geometry as G
 from sdjax import sampling
 from sdjax._checks import Contract
 from sdjax.data import semantics as sem
-from sdjax.losses.photometric import image_loss
+from sdjax.losses.photometric import image_loss, reprojection_error
 from sdjax.losses.points import point_loss
 from sdjax.losses.semantic import road_loss, semantic_loss, semantic_mismatch_mask
 from sdjax.losses.smoothness import smoothness_loss
@@ -89,7 +89,7 @@ class ObjectiveConfig:
         return getattr(self, f"w_{term}")
 
 
-def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: int | None = None):
+def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: int | None = None, labels_tgt=None):
     r"""Synthesises the target view from one source: :math:`\hat I_{t'\to t}`, :math:`\hat S_{t'\to t}`.
 
     Args:
@@ -99,6 +99,9 @@ def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: 
       image_src: ``[h, w, 3]`` source image.
       labels_src: ``[h, w]`` integer source labels.
       num_classes: also warp the one-hot labels bilinearly (for the ``L_ss`` surrogate).
+      labels_tgt: ``[h, w]`` target labels: also return ``agreement``, the bilinearly
+        warped one-hot read at the target's class (what ``L_ss`` needs of the one-hot
+        warp, computed without it).
 
     Returns:
       dict with ``uv`` ``[h, w, 2]``, ``points_src`` ``[h, w, 3]``, ``valid`` (in the source
@@ -112,6 +115,8 @@ def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: 
     if num_classes is not None:
         onehot = (labels_src[..., None] == jnp.arange(num_classes)).astype(image_src.dtype)
         out["onehot"], _ = sampling.bilinear(onehot, uv)
+    if labels_tgt is not None:
+        out["agreement"] = sampling.bilinear_label_agreement(labels_src, uv, labels_tgt, dtype=image_src.dtype)
     return out
 
 
@@ -151,15 +156,17 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, config: Obje
     I_t, S_t = images[TARGET], semantics[TARGET]
     I_src, S_src = images[src], semantics[src]
     T_tgt_src = G.se3_inverse(T_src_tgt)
-    want_onehot = "ss" in terms and not config.exact_ss
+    want_agreement = "ss" in terms and not config.exact_ss
+    re_identity = None
+    if "img" in terms and config.automask:
+        # The un-warped error depends on no prediction: once for every scale.
+        re_identity = jax.vmap(lambda p: reprojection_error(I_t, p, alpha=config.alpha))(I_src)
 
     per_scale, maps = [], {}
     for s, depth_s in enumerate(depths):
         D = _resize(depth_s, (3, H, W))
         warp = jax.vmap(
-            lambda T, im, lab: warp_source(
-                D[TARGET], T, K, im, lab, num_classes=config.num_classes if want_onehot else None
-            )
+            lambda T, im, lab: warp_source(D[TARGET], T, K, im, lab, labels_tgt=S_t if want_agreement else None)
         )(T_src_tgt, I_src, S_src)
         if config.semantic_mask:
             M = semantic_mismatch_mask(S_t, warp["labels"], warp["valid"])
@@ -169,12 +176,16 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, config: Obje
         if "img" in terms:
             k = None if key is None else jax.random.fold_in(key, s)
             v, m = image_loss(I_t, warp["image"], I_src, M, alpha=config.alpha, b=config.b,
-                              automask=config.automask, key=k, noise_scale=config.noise_scale)
+                              automask=config.automask, key=k, noise_scale=config.noise_scale,
+                              identity_error=re_identity)
             values.update(img=v, automask=jnp.mean(m["automask"]))
             scale_maps.update({f"img_{n}": x for n, x in m.items()})
         if "ss" in terms:
-            onehot = warp["onehot"] if want_onehot else jax.nn.one_hot(warp["labels"], config.num_classes, dtype=images.dtype)
-            v, m = semantic_loss(S_t, warp["labels"], onehot)
+            if want_agreement:
+                v, m = semantic_loss(S_t, warp["labels"], agreement=warp["agreement"])
+            else:
+                onehot = jax.nn.one_hot(warp["labels"], config.num_classes, dtype=images.dtype)
+                v, m = semantic_loss(S_t, warp["labels"], onehot)
             values.update(ss=m["exact_value"] if config.exact_ss else v, ss_exact=m["exact_value"])
             scale_maps.update(ss=m["loss"], ss_exact=m["exact"])
         if "3d" in terms:

@@ -27,7 +27,10 @@ def _box3(x):
     """3x3 mean filter with reflection padding (PyTorch ``ReflectionPad2d(1)``) on ``[h, w, C]``."""
     p = jnp.pad(x, ((1, 1), (1, 1), (0, 0)), mode="reflect")
     h, w = x.shape[:2]
-    return sum(p[i : i + h, j : j + w] for i in range(3) for j in range(3)) / 9.0
+    # Separable (rows, then columns): half the work of nine shifted sums, and measured
+    # 2x faster in the backward pass on XLA:CPU.
+    rows = p[0:h] + p[1 : h + 1] + p[2 : h + 2]
+    return (rows[:, 0:w] + rows[:, 1 : w + 1] + rows[:, 2 : w + 2]) / 9.0
 
 
 def ssim_dissimilarity(x, y):
@@ -105,7 +108,7 @@ def auto_mask(min_error, min_identity_error, *, noise=None):
 
 
 def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: float = 2.0,
-               automask: bool = True, key=None, noise_scale: float = 1e-5):
+               automask: bool = True, key=None, noise_scale: float = 1e-5, identity_error=None):
     r"""``L_img``, the paper's Eq. (8): auto-masked minimum of ``mre = re + b M_{t'}``.
 
     .. math::
@@ -129,6 +132,8 @@ def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: flo
       automask: apply the auto-mask bracket (False: plain minimum reprojection).
       key: PRNG key for the auto-mask tie-break noise (None: no noise).
       noise_scale: standard deviation of that noise.
+      identity_error: ``[S, h, w]`` ``re(target, sources)`` if already computed (it does
+        not depend on the prediction: the objective computes it once for all scales).
 
     Returns:
       ``(value, maps)`` with maps ``loss``, ``re`` ``[S, h, w]``, ``re_identity``
@@ -143,7 +148,10 @@ def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: flo
     mre = re + b * mismatch
     min_mre = jnp.min(mre, axis=0)
     if automask:
-        re_identity = jax.vmap(lambda p: reprojection_error(target, p, alpha=alpha))(sources)
+        if identity_error is None:
+            re_identity = jax.vmap(lambda p: reprojection_error(target, p, alpha=alpha))(sources)
+        else:
+            re_identity = c.floating("identity_error", identity_error, "S h w", like=target)
         noise = None if key is None else noise_scale * jax.random.normal(key, min_mre.shape, min_mre.dtype)
         mu = auto_mask(min_mre, jnp.min(re_identity, axis=0), noise=noise).astype(target.dtype)
     else:

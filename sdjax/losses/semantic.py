@@ -43,7 +43,7 @@ def semantic_mismatch_mask(labels_tgt, labels_warped, valid, *, ignore_label: in
     return (differ | ~valid.astype(bool)).astype(jnp.float32)
 
 
-def semantic_loss(labels_tgt, labels_warped, onehot_warped, *, ignore_label: int = sem.IGNORE):
+def semantic_loss(labels_tgt, labels_warped, onehot_warped=None, *, agreement=None, ignore_label: int = sem.IGNORE):
     r"""``L_ss``, the paper's Eq. (6), exact and as a differentiable surrogate.
 
     Exact (as written): :math:`L_{ss} = \sum_{u,v} \min_{t'} [S_t \ne \hat S_{t'\to t}]`
@@ -71,6 +71,9 @@ def semantic_loss(labels_tgt, labels_warped, onehot_warped, *, ignore_label: int
       labels_tgt: ``[h, w]`` integer target labels ``S_t``.
       labels_warped: ``[S, h, w]`` integer nearest-neighbour warped source labels.
       onehot_warped: ``[S, h, w, C]`` bilinearly warped one-hot source labels.
+      agreement: instead of ``onehot_warped``, the ``[S, h, w]`` inner products
+        ``<onehot(S_t), onehot_warped>`` themselves
+        (``sampling.bilinear_label_agreement``: the same numbers without the one-hot maps).
 
     Returns:
       ``(value, maps)``: ``value`` is the surrogate; maps ``loss`` (surrogate per pixel),
@@ -79,12 +82,17 @@ def semantic_loss(labels_tgt, labels_warped, onehot_warped, *, ignore_label: int
     c = Contract("semantic_loss")
     labels_tgt = c.integer("labels_tgt", labels_tgt, "h w")
     labels_warped = c.integer("labels_warped", labels_warped, "S h w")
-    onehot_warped = c.floating("onehot_warped", onehot_warped, "S h w C")
-    num_classes = onehot_warped.shape[-1]
-    dtype = onehot_warped.dtype
+    if (onehot_warped is None) == (agreement is None):
+        raise ValueError("semantic_loss: pass exactly one of `onehot_warped` and `agreement`")
+    if agreement is None:
+        onehot_warped = c.floating("onehot_warped", onehot_warped, "S h w C")
+        dtype = onehot_warped.dtype
+        onehot_tgt = (labels_tgt[..., None] == jnp.arange(onehot_warped.shape[-1])).astype(dtype)
+        agree = jnp.sum(onehot_warped * onehot_tgt, axis=-1)
+    else:
+        agree = c.floating("agreement", agreement, "S h w")
+        dtype = agree.dtype
     labelled = (labels_tgt != ignore_label).astype(dtype)
-    onehot_tgt = (labels_tgt[..., None] == jnp.arange(num_classes)).astype(dtype)
-    agree = jnp.sum(onehot_warped * onehot_tgt, axis=-1)
     surrogate = jnp.min(1.0 - agree, axis=0) * labelled
     exact = jnp.min((labels_warped != labels_tgt).astype(dtype), axis=0) * labelled
     n = jnp.maximum(jnp.sum(labelled), 1.0)

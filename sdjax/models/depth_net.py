@@ -27,6 +27,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from sdjax.data import semantics as sem
+from sdjax.models.layers import IMPLS, Conv, ConvTranspose
 
 ENCODER_WIDTHS = (32, 64, 128, 256, 512, 512, 512)
 DECODER_WIDTHS = (512, 512, 256, 128, 64, 32, 16)
@@ -57,6 +58,10 @@ class DepthNetConfig:
     # Monodepth2's depth range.
     min_depth: float = 0.1
     max_depth: float = 100.0
+    # How convolutions are computed: "fast" (sdjax.models.layers: phase-decomposed
+    # transposed convolutions, GEMM weight gradients) or "xla" (Flax's plain layers, the
+    # reference). The same function to float rounding; parameters are shared.
+    conv_impl: str = "fast"
 
     def __post_init__(self):
         if self.width <= 0:
@@ -67,6 +72,8 @@ class DepthNetConfig:
             raise ValueError(f"DepthNetConfig.disp_mapping: expected 'sfmlearner' or 'monodepth2', got {self.disp_mapping!r}")
         if not 0 < self.min_depth < self.max_depth:
             raise ValueError(f"DepthNetConfig: need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
+        if self.conv_impl not in IMPLS:
+            raise ValueError(f"DepthNetConfig.conv_impl: expected one of {IMPLS}, got {self.conv_impl!r}")
 
     def kernels(self) -> tuple[int, ...]:
         return tuple(self.first_kernels) + (3,) * 10
@@ -75,9 +82,9 @@ class DepthNetConfig:
         return tuple(max(1, int(round(w * self.width))) for w in widths)
 
 
-def _conv(cin, cout, k, stride, rngs):
+def _conv(cin, cout, k, stride, rngs, impl="fast"):
     p = (k - 1) // 2
-    return nnx.Conv(cin, cout, (k, k), strides=(stride, stride), padding=((p, p), (p, p)), rngs=rngs)
+    return Conv(cin, cout, (k, k), strides=(stride, stride), padding=((p, p), (p, p)), impl=impl, rngs=rngs)
 
 
 class Encoder(nnx.Module):
@@ -87,7 +94,8 @@ class Encoder(nnx.Module):
         ks, widths = config.kernels(), config.channels(ENCODER_WIDTHS)
         layers, prev = [], cin
         for i, c in enumerate(widths):
-            layers += [_conv(prev, c, ks[2 * i], 2, rngs), _conv(c, c, ks[2 * i + 1], 1, rngs)]
+            layers += [_conv(prev, c, ks[2 * i], 2, rngs, config.conv_impl),
+                       _conv(c, c, ks[2 * i + 1], 1, rngs, config.conv_impl)]
             prev = c
         self.layers = nnx.List(layers)
 
@@ -128,14 +136,14 @@ class DepthNet(nnx.Module):
         enc, dec = config.channels(ENCODER_WIDTHS), config.channels(DECODER_WIDTHS)
         ups, iconvs, prev = [], [], enc[6] * n_enc
         for i, c in enumerate(dec):
-            ups.append(nnx.ConvTranspose(prev, c, (3, 3), strides=(2, 2), padding="SAME", rngs=rngs))
+            ups.append(ConvTranspose(prev, c, (3, 3), strides=(2, 2), padding="SAME", impl=config.conv_impl, rngs=rngs))
             skip = enc[5 - i] * n_enc if i < 6 else 0  # iconv1 has no encoder skip
             extra = 1 if i >= 4 else 0  # the upsampled coarser disparity (scales 3, 2, 1)
-            iconvs.append(_conv(c + skip + extra, c, 3, 1, rngs))
+            iconvs.append(_conv(c + skip + extra, c, 3, 1, rngs, config.conv_impl))
             prev = c
         self.upconvs = nnx.List(ups)
         self.iconvs = nnx.List(iconvs)
-        self.predict = nnx.List([_conv(c, 1, 3, 1, rngs) for c in dec[3:]])
+        self.predict = nnx.List([_conv(c, 1, 3, 1, rngs, config.conv_impl) for c in dec[3:]])
 
     def sigmoid_to_disparity(self, x):
         c = self.config

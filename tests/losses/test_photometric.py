@@ -103,3 +103,14 @@ def test_image_loss_without_automask_keeps_unmasked_pixels():
 def test_bad_input(fn, args, arg):
     with pytest.raises(ValueError, match=f"argument `{arg}`"):
         fn(*args)
+
+
+def test_precomputed_identity_error_changes_nothing():
+    rng = np.random.default_rng(3)
+    target, warped, sources = rng.uniform(size=(8, 9, 3)), rng.uniform(size=(2, 8, 9, 3)), rng.uniform(size=(2, 8, 9, 3))
+    M = (rng.uniform(size=(2, 8, 9)) > 0.8).astype(np.float64)
+    ident = np.stack([np.asarray(L.reprojection_error(target, s)) for s in sources])
+    v1, m1 = L.image_loss(target, warped, sources, M, key=jax.random.key(2))
+    v2, m2 = L.image_loss(target, warped, sources, M, key=jax.random.key(2), identity_error=ident)
+    np.testing.assert_array_equal(m1["automask"], m2["automask"])
+    np.testing.assert_allclose(v1, v2, atol=1e-15)

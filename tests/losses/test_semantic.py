@@ -128,3 +128,24 @@ def test_road_hinge_gradient_orders_the_road():
 def test_bad_input(fn, args, arg):
     with pytest.raises(ValueError, match=f"argument `{arg}`"):
         fn(*args)
+
+
+def test_agreement_gives_the_same_loss_as_the_onehot_warp():
+    """The objective's label-agreement shortcut equals the one-hot warp, between centres too."""
+    rng = np.random.default_rng(7)
+    labels = rng.integers(0, 5, size=(2, 8, 10)).astype(np.int32)
+    labels[0, 3, 4] = sem.IGNORE
+    tgt = rng.integers(0, 5, size=(8, 10)).astype(np.int32)
+    tgt[1, 1] = sem.IGNORE
+    K = np.array([[10.0, 0, 4.5], [0, 10.0, 3.5], [0, 0, 1]])
+    depth = rng.uniform(3, 8, size=(8, 10))
+    Ts = np.stack([np.asarray(G.pose_vec_to_mat(np.array([0.7, 0.1, 0.2, 0.01, 0.02, 0.0]) * sgn)) for sgn in (1, -1)])
+    w = [L.warp_source(depth, Ts[i], K, np.zeros((8, 10, 3)), labels[i], num_classes=5, labels_tgt=tgt) for i in range(2)]
+    warped = np.stack([x["labels"] for x in w])
+    by_onehot, m1 = L.semantic_loss(tgt, warped, np.stack([x["onehot"] for x in w]))
+    by_agreement, m2 = L.semantic_loss(tgt, warped, agreement=np.stack([x["agreement"] for x in w]))
+    np.testing.assert_allclose(by_agreement, by_onehot, atol=1e-12)
+    np.testing.assert_allclose(m2["loss"], m1["loss"], atol=1e-12)
+    assert 0 < float(by_onehot) < 1
+    with pytest.raises(ValueError, match="exactly one"):
+        L.semantic_loss(tgt, warped)

@@ -1,0 +1,133 @@
+"""Layer-by-layer benchmark of the depth network's convolutions: forward, input gradient,
+weight gradient, for each ``conv_impl`` side by side.
+
+    python experiments/bench_layers.py --height 128 --width 416 --batch 12
+    python experiments/bench_layers.py --impl fast xla --json runs/bench_layers.json
+
+Every convolution the dual-encoder depth network runs (batch = 3 frames x 4 snippets by
+default, as in the training step) is timed on its own, jitted, after compilation: the
+forward pass, the vector-Jacobian product with respect to the input (not needed for the
+first layer of each encoder, whose input is data: shown, not counted in the totals) and
+with respect to the kernel. Prints a markdown table (milliseconds, medians) and the
+totals per implementation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import nnx
+
+from sdjax.models import DepthNet, DepthNetConfig
+from sdjax.models import layers as L
+
+
+def network_layers(height: int, width: int, batch: int) -> list[dict]:
+    """The depth network's convolutions in call order: kind, input shape, kernel shape,
+    strides, padding, and whether the input gradient is needed."""
+    seen: list[dict] = []
+    net = DepthNet(DepthNetConfig(), rngs=nnx.Rngs(0))
+    first = {id(net.rgb.layers[0]), id(net.sem.layers[0])}
+    calls = {L.Conv: L.Conv.__call__, L.ConvTranspose: L.ConvTranspose.__call__}
+
+    def recorder(cls):
+        def call(self, x):
+            seen.append({"kind": "convT" if cls is L.ConvTranspose else "conv", "x": tuple(x.shape),
+                         "w": tuple(self.kernel.shape), "strides": tuple(self.strides),
+                         "padding": self.padding, "needs_dx": id(self) not in first})
+            return calls[cls](self, x)
+        return call
+
+    try:
+        for cls in calls:
+            cls.__call__ = recorder(cls)
+        x = jax.ShapeDtypeStruct((batch, height, width, 3), jnp.float32)
+        s = jax.ShapeDtypeStruct((batch, height, width, 19), jnp.float32)
+        jax.eval_shape(lambda a, b: net(a, b), x, s)
+    finally:
+        for cls, fn in calls.items():
+            cls.__call__ = fn
+    return seen
+
+
+def _op(layer: dict, impl: str):
+    st, pad = layer["strides"], layer["padding"]
+    if layer["kind"] == "convT":
+        if impl == "xla":
+            return lambda x, w: jax.lax.conv_transpose(x, w, st, "SAME", dimension_numbers=L._DN)
+        return lambda x, w: L.conv_transpose(x, w, st)
+    if impl == "xla":
+        return lambda x, w: jax.lax.conv_general_dilated(x, w, st, pad, dimension_numbers=L._DN)
+    return lambda x, w: L.conv(x, w, st, pad)
+
+
+def _median_ms(fn, *args, runs: int) -> float:
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def time_layer(layer: dict, impl: str, runs: int) -> dict:
+    f = _op(layer, impl)
+    kx, kw = jax.random.split(jax.random.key(0))
+    x = jax.random.normal(kx, layer["x"], jnp.float32)
+    w = 0.05 * jax.random.normal(kw, layer["w"], jnp.float32)
+    dy = jnp.ones(jax.eval_shape(f, x, w).shape, jnp.float32)
+    fwd = jax.jit(f)
+    dx = jax.jit(lambda x, w, g: jax.vjp(lambda a: f(a, w), x)[1](g)[0])
+    dw = jax.jit(lambda x, w, g: jax.vjp(lambda b: f(x, b), w)[1](g)[0])
+    return {"fwd_ms": _median_ms(fwd, x, w, runs=runs), "dx_ms": _median_ms(dx, x, w, dy, runs=runs),
+            "dw_ms": _median_ms(dw, x, w, dy, runs=runs)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--height", type=int, default=128)
+    p.add_argument("--width", type=int, default=416)
+    p.add_argument("--batch", type=int, default=12, help="images per call (default 12: 3 frames x 4 snippets)")
+    p.add_argument("--impl", nargs="+", default=["xla", "fast"], choices=L.IMPLS)
+    p.add_argument("--runs", type=int, default=3, help="timed runs per measurement (default: 3)")
+    p.add_argument("--json", help="write the results here")
+    args = p.parse_args()
+    layers = network_layers(args.height, args.width, args.batch)
+    rows = []
+    for layer in layers:
+        row = {**layer, **{impl: time_layer(layer, impl, args.runs) for impl in args.impl}}
+        rows.append(row)
+        cells = " | ".join(f"{row[i]['fwd_ms']:.1f} / {row[i]['dx_ms']:.1f} / {row[i]['dw_ms']:.1f}" for i in args.impl)
+        print(f"{layer['kind']} {layer['x']} -> {layer['w']} s{layer['strides'][0]}: {cells}", flush=True)
+    print(f"\n{args.batch} x {args.height} x {args.width}, {jax.devices()[0].device_kind}, jax {jax.__version__}; "
+          "milliseconds, forward / input gradient / weight gradient\n")
+    print("| layer | input | kernel | stride | " + " | ".join(f"{i}: fwd / dx / dw" for i in args.impl) + " |")
+    print("|---|---|---|---|" + "---|" * len(args.impl))
+    for n, r in enumerate(rows):
+        cells = " | ".join(f"{r[i]['fwd_ms']:.1f} / {r[i]['dx_ms'] if r['needs_dx'] else float('nan'):.1f} / "
+                           f"{r[i]['dw_ms']:.1f}" for i in args.impl)
+        print(f"| {n} {r['kind']} | {'x'.join(map(str, r['x'][1:]))} | {'x'.join(map(str, r['w']))} | "
+              f"{r['strides'][0]} | {cells} |")
+    totals = {}
+    for i in args.impl:
+        fwd = sum(r[i]["fwd_ms"] for r in rows)
+        dx = sum(r[i]["dx_ms"] for r in rows if r["needs_dx"])
+        dw = sum(r[i]["dw_ms"] for r in rows)
+        totals[i] = {"fwd_ms": fwd, "dx_ms": dx, "dw_ms": dw, "total_ms": fwd + dx + dw}
+    print("| **total** | | | | " + " | ".join(
+        f"**{t['fwd_ms']:.0f} / {t['dx_ms']:.0f} / {t['dw_ms']:.0f} = {t['total_ms']:.0f}**" for t in totals.values()) + " |")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"height": args.height, "width": args.width, "batch": args.batch,
+                                               "layers": rows, "totals": totals}, indent=2, default=str))
+
+
+if __name__ == "__main__":
+    main()
