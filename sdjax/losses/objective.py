@@ -185,7 +185,7 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, config: Obje
                 v, m = semantic_loss(S_t, warp["labels"], agreement=warp["agreement"])
             else:
                 onehot = jax.nn.one_hot(warp["labels"], config.num_classes, dtype=images.dtype)
-                v, m = semantic_loss(S_t, warp["labels"], onehot)
+                v, m = semantic_loss(S_t, warp["labels"], onehot_warped=onehot)
             values.update(ss=m["exact_value"] if config.exact_ss else v, ss_exact=m["exact_value"])
             scale_maps.update(ss=m["loss"], ss_exact=m["exact"])
         if "3d" in terms:

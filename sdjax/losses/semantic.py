@@ -43,7 +43,7 @@ def semantic_mismatch_mask(labels_tgt, labels_warped, valid, *, ignore_label: in
     return (differ | ~valid.astype(bool)).astype(jnp.float32)
 
 
-def semantic_loss(labels_tgt, labels_warped, onehot_warped=None, *, agreement=None, ignore_label: int = sem.IGNORE):
+def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=None, ignore_label: int = sem.IGNORE):
     r"""``L_ss``, the paper's Eq. (6), exact and as a differentiable surrogate.
 
     Exact (as written): :math:`L_{ss} = \sum_{u,v} \min_{t'} [S_t \ne \hat S_{t'\to t}]`

@@ -37,7 +37,7 @@ def test_surrogate_equals_exact_where_the_warp_lands_on_pixel_centres():
     Ts = np.stack([np.asarray(G.pose_vec_to_mat(np.array([tx, 0, 0, 0, 0, 0.0]))) for tx in (1.0, -0.5)])
     w = [L.warp_source(depth, Ts[i], K, np.zeros((8, 10, 3)), labels[i], num_classes=5) for i in range(2)]
     np.testing.assert_allclose(w[0]["uv"][..., 0], G.pixel_grid(8, 10, dtype=jnp.float64)[..., 0] + 2, atol=1e-12)
-    value, maps = L.semantic_loss(tgt, np.stack([x["labels"] for x in w]), np.stack([x["onehot"] for x in w]))
+    value, maps = L.semantic_loss(tgt, np.stack([x["labels"] for x in w]), onehot_warped=np.stack([x["onehot"] for x in w]))
     np.testing.assert_allclose(maps["loss"], maps["exact"], atol=1e-9)
     assert 0 < float(maps["exact_value"]) < 1
     np.testing.assert_allclose(value, maps["exact_value"], atol=1e-9)
@@ -122,7 +122,10 @@ def test_road_hinge_gradient_orders_the_road():
 
 @pytest.mark.parametrize("fn,args,arg", [
     (L.semantic_mismatch_mask, (np.zeros((4, 5), np.float32), np.zeros((2, 4, 5), np.int32), np.ones((2, 4, 5), bool)), "labels_tgt"),
-    (L.semantic_loss, (np.zeros((4, 5), np.int32), np.zeros((2, 4, 5), np.int32), np.zeros((2, 4, 6, 19), np.float32)), "onehot_warped"),
+    (functools.partial(L.semantic_loss, onehot_warped=np.zeros((2, 4, 6, 19), np.float32)),
+     (np.zeros((4, 5), np.int32), np.zeros((2, 4, 5), np.int32)), "onehot_warped"),
+    (functools.partial(L.semantic_loss, agreement=np.zeros((2, 4, 6), np.float32)),
+     (np.zeros((4, 5), np.int32), np.zeros((2, 4, 5), np.int32)), "agreement"),
     (L.road_loss, (np.ones((4, 5), np.float32), np.zeros((4, 6), np.int32)), "labels"),
 ])
 def test_bad_input(fn, args, arg):
@@ -142,7 +145,7 @@ def test_agreement_gives_the_same_loss_as_the_onehot_warp():
     Ts = np.stack([np.asarray(G.pose_vec_to_mat(np.array([0.7, 0.1, 0.2, 0.01, 0.02, 0.0]) * sgn)) for sgn in (1, -1)])
     w = [L.warp_source(depth, Ts[i], K, np.zeros((8, 10, 3)), labels[i], num_classes=5, labels_tgt=tgt) for i in range(2)]
     warped = np.stack([x["labels"] for x in w])
-    by_onehot, m1 = L.semantic_loss(tgt, warped, np.stack([x["onehot"] for x in w]))
+    by_onehot, m1 = L.semantic_loss(tgt, warped, onehot_warped=np.stack([x["onehot"] for x in w]))
     by_agreement, m2 = L.semantic_loss(tgt, warped, agreement=np.stack([x["agreement"] for x in w]))
     np.testing.assert_allclose(by_agreement, by_onehot, atol=1e-12)
     np.testing.assert_allclose(m2["loss"], m1["loss"], atol=1e-12)
