@@ -68,7 +68,7 @@ class ObjectiveConfig:
     exact_road: bool = False
     # Labels that count as road for L_road (Cityscapes trainIds road, sidewalk).
     road_classes: tuple[int, ...] = (sem.ROAD, sem.SIDEWALK)
-    # Number of semantic classes (one-hot width for the L_ss surrogate).
+    # Number of semantic classes (one-hot width of the warped labels for the exact L_ss).
     num_classes: int = sem.NUM_CLASSES
 
     def __post_init__(self):

@@ -15,9 +15,10 @@ own lowering has three slow spots, each replaced by an equivalent formulation:
 2. **The input gradient of a strided convolution** is a transposed convolution: the same
    phase decomposition (``_conv_input_grad``).
 3. **Weight gradients.** XLA expresses them as a convolution whose window is the whole
-   feature map. ``conv`` computes them instead as ``k^2`` matrix products of the input
-   with shifted copies of the output gradient (or vice versa, whichever has fewer
-   channels), each a large dense GEMM.
+   feature map. For 3x3 stride-1 layers with 64 or more channels on a side, ``conv``
+   computes them instead as ``k^2`` matrix products of the input with shifted copies of
+   the output gradient (or vice versa, whichever has fewer channels); elsewhere XLA's
+   own was measured as fast or faster and is kept.
 
 Tiny feature maps (the network's 1x4 and 2x7 levels) are computed by an explicit
 im2col and one matrix product: XLA's convolution runs them an order of magnitude
@@ -97,8 +98,8 @@ def _taps(n_out, k, s, offset):
 
     For each phase ``a`` (outputs ``o = s m + a``, ``0 <= o < n_out``) the pairs ``(t, d)``
     of kernel tap ``t`` and input offset ``d`` with ``y[s m + a] = sum_t w[t] x[m + d]``,
-    where ``offset(a, t)`` gives ``s d`` or None where the tap misses the phase; and the
-    phase's length."""
+    where ``offset(a, t)`` gives ``s d`` (a tap whose offset is not a multiple of ``s``
+    misses the phase); and the phase's length."""
     out = []
     for a in range(s):
         taps = [(t, offset(a, t) // s) for t in range(k) if offset(a, t) % s == 0]
@@ -247,44 +248,48 @@ def _same_transpose_pad(k: int, s: int) -> int:
     return k - 1 if s > k - 1 else -(-(k + s - 2) // 2)
 
 
-class Conv(nnx.Conv):
+class _Switchable:
+    """The ``impl`` switch shared by ``Conv`` and ``ConvTranspose``: Flax's own call for
+    ``"xla"``, else ``_fast(x, kernel)`` on the dtype-promoted operands, plus the bias."""
+
+    def _set_impl(self, impl: str):
+        if impl not in IMPLS:
+            raise ValueError(f"{type(self).__name__}: argument `impl` must be one of {IMPLS}, got {impl!r}")
+        self.impl = impl
+
+    def __call__(self, x):
+        if self.impl == "xla":
+            return super().__call__(x)
+        b = None if self.bias is None else self.bias[...]
+        x, w, b = self.promote_dtype((x, self.kernel[...], b), dtype=self.dtype)
+        y = self._fast(x, w)
+        return y if b is None else y + b
+
+
+class Conv(_Switchable, nnx.Conv):
     """``nnx.Conv`` (2-D, NHWC, explicit or "SAME" padding, no dilation or groups) computed
     by ``conv`` (``impl="fast"``) or by Flax itself (``impl="xla"``)."""
 
     def __init__(self, *args, impl: str = "fast", **kwargs):
         super().__init__(*args, **kwargs)
-        if impl not in IMPLS:
-            raise ValueError(f"Conv: argument `impl` must be one of {IMPLS}, got {impl!r}")
-        self.impl = impl
+        self._set_impl(impl)
 
-    def __call__(self, x):
-        if self.impl == "xla":
-            return super().__call__(x)
-        b = None if self.bias is None else self.bias[...]
-        x, w, b = self.promote_dtype((x, self.kernel[...], b), dtype=self.dtype)
+    def _fast(self, x, w):
         pad = self.padding
         if isinstance(pad, str):
             pad = lax.padtype_to_pads(x.shape[1:3], w.shape[:2], self.strides, pad)
-        y = conv(x, w, self.strides, pad)
-        return y if b is None else y + b
+        return conv(x, w, self.strides, pad)
 
 
-class ConvTranspose(nnx.ConvTranspose):
+class ConvTranspose(_Switchable, nnx.ConvTranspose):
     """``nnx.ConvTranspose`` with ``padding="SAME"`` computed by ``conv_transpose``
     (``impl="fast"``) or by Flax itself (``impl="xla"``)."""
 
     def __init__(self, *args, impl: str = "fast", **kwargs):
         super().__init__(*args, **kwargs)
-        if impl not in IMPLS:
-            raise ValueError(f"ConvTranspose: argument `impl` must be one of {IMPLS}, got {impl!r}")
         if self.padding != "SAME":
             raise ValueError(f"ConvTranspose: only padding='SAME' is implemented, got {self.padding!r}")
-        self.impl = impl
+        self._set_impl(impl)
 
-    def __call__(self, x):
-        if self.impl == "xla":
-            return super().__call__(x)
-        b = None if self.bias is None else self.bias[...]
-        x, w, b = self.promote_dtype((x, self.kernel[...], b), dtype=self.dtype)
-        y = conv_transpose(x, w, self.strides)
-        return y if b is None else y + b
+    def _fast(self, x, w):
+        return conv_transpose(x, w, self.strides)
