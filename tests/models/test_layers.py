@@ -19,10 +19,17 @@ CONVS = [(2, 9, 11, 3, 4, 3, 1), (2, 9, 11, 3, 4, 3, 2), (2, 10, 12, 3, 4, 7, 2)
 
 
 def _vjps(f, g, *args, seed=0):
-    yf, vf = jax.vjp(f, *args)
-    yg, vg = jax.vjp(g, *args)
-    ct = jnp.asarray(np.random.default_rng(seed).normal(size=yf.shape))
-    return (yf, yg), list(zip(vf(ct), vg(ct)))
+    """Values and cotangent pullbacks of ``f`` and ``g``, each jitted (one compile per
+    case instead of an op-by-op dispatch of every slice and phase)."""
+    shape = jax.eval_shape(f, *args).shape
+    ct = jnp.asarray(np.random.default_rng(seed).normal(size=shape))
+
+    @jax.jit
+    def both(*args):
+        (yf, vf), (yg, vg) = jax.vjp(f, *args), jax.vjp(g, *args)
+        return (yf, yg), list(zip(vf(ct), vg(ct)))
+
+    return both(*args)
 
 
 @pytest.fixture(params=["im2col", "conv"])
@@ -94,7 +101,8 @@ def test_depth_network_fast_equals_xla_values_and_gradients():
     def loss(graph):
         return lambda p: sum(jnp.sum(d * (i + 1)) for i, d in enumerate(nnx.merge(graph, p)(x, s)))
 
-    (vf, gradf), (vp, gradp) = jax.value_and_grad(loss(gf))(pf), jax.value_and_grad(loss(gp))(pf)
+    # Jitted: op by op, the two networks' backward passes take a minute to dispatch.
+    (vf, gradf), (vp, gradp) = (jax.jit(jax.value_and_grad(loss(g)))(pf) for g in (gf, gp))
     np.testing.assert_allclose(vf, vp, rtol=1e-12)
     flat_f, flat_p = jax.tree.leaves(gradf), jax.tree.leaves(gradp)
     assert len(flat_f) == len(flat_p) > 40
