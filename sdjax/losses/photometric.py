@@ -12,8 +12,11 @@ is its mean).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from sdjax._checks import Contract
 
@@ -24,23 +27,89 @@ SSIM_C2 = 0.03**2
 
 
 def _box3(x):
-    """3x3 mean filter with reflection padding (PyTorch ``ReflectionPad2d(1)``) on ``[h, w, C]``."""
-    p = jnp.pad(x, ((1, 1), (1, 1), (0, 0)), mode="reflect")
-    h, w = x.shape[:2]
-    # Separable (rows, then columns): half the work of nine shifted sums, and measured
-    # 2x faster in the backward pass on XLA:CPU.
-    rows = p[0:h] + p[1 : h + 1] + p[2 : h + 2]
-    return (rows[:, 0:w] + rows[:, 1 : w + 1] + rows[:, 2 : w + 2]) / 9.0
+    """3x3 mean filter with reflection padding (PyTorch ``ReflectionPad2d(1)``) over the
+    last two axes of ``[..., h, w]``."""
+    p = jnp.pad(x, ((0, 0),) * (x.ndim - 2) + ((1, 1), (1, 1)), mode="reflect")
+    h, w = x.shape[-2:]
+    # Separable (rows, then columns): half the work of nine shifted sums.
+    rows = p[..., 0:h, :] + p[..., 1 : h + 1, :] + p[..., 2 : h + 2, :]
+    return (rows[..., 0:w] + rows[..., 1 : w + 1] + rows[..., 2 : w + 2]) / 9.0
+
+
+def _box3_adjoint(r):
+    """The adjoint (transpose) of ``_box3``: each value spread back over the 3x3 window
+    it was averaged into, the reflected border rows and columns folded back onto the
+    pixels they copy."""
+
+    def along(r, axis):
+        n, sl = r.shape[axis], functools.partial(lax.slice_in_dim, axis=axis)
+        z = jnp.pad(r, [(2, 2) if a == axis % r.ndim else (0, 0) for a in range(r.ndim)])
+        q = sl(z, 0, n + 2) + sl(z, 1, n + 3) + sl(z, 2, n + 4)  # the padded signal's cotangent
+        at = (slice(None),) * (axis % r.ndim)
+        return sl(q, 1, n + 1).at[at + (1,)].add(sl(q, 0, 1).squeeze(axis)).at[at + (n - 2,)].add(
+            sl(q, n + 1, n + 2).squeeze(axis))
+
+    return along(along(r, -2), -1) / 9.0
+
+
+def _ssim_parts(x, y):
+    mu_x, mu_y = _box3(x), _box3(y)
+    a1 = 2 * mu_x * mu_y + SSIM_C1
+    a2 = 2 * (_box3(x * y) - mu_x * mu_y) + SSIM_C2
+    b1 = mu_x**2 + mu_y**2 + SSIM_C1
+    b2 = (_box3(x * x) - mu_x**2) + (_box3(y * y) - mu_y**2) + SSIM_C2
+    return mu_x, mu_y, a1, a2, b1, b2
+
+
+@jax.custom_vjp
+def _ssim(x, y):
+    """Per-pixel, per-channel SSIM of ``[C, h, w]`` (channels first) images (Wang et al.
+    2004, 3x3 box window): ``(2 mu_x mu_y + C1)(2 sigma_xy + C2) / ((mu_x^2 + mu_y^2 +
+    C1)(sigma_x^2 + sigma_y^2 + C2))``.
+
+    Channels first because XLA:CPU vectorises these filters along the minor axis: 416
+    pixels there instead of 3 channels ran the box filter 2x faster. The VJP is written
+    out (the chain rule through the five box-filtered moments, then one adjoint box
+    filter on the four cotangent maps stacked): autodiff of the same formula gives the
+    same numbers (``tests/losses/test_photometric.py``) but XLA:CPU ran it 6-7x slower
+    than the forward pass."""
+    _, _, a1, a2, b1, b2 = _ssim_parts(x, y)
+    return a1 * a2 / (b1 * b2)
+
+
+def _ssim_fwd(x, y):
+    mu_x, mu_y, a1, a2, b1, b2 = _ssim_parts(x, y)
+    return a1 * a2 / (b1 * b2), (x, y, mu_x, mu_y, a1, a2, b1, b2)
+
+
+def _ssim_bwd(res, g):
+    x, y, mu_x, mu_y, a1, a2, b1, b2 = res
+    d = b1 * b2
+    s = a1 * a2 / d
+    # d S / d mu_x = mu_y common - mu_x spread (and x <-> y); box(x y), box(x^2), box(y^2)
+    # enter through a2 and b2 only.
+    common = 2 * (a2 - a1) / d
+    spread = 2 * s * (1 / b1 - 1 / b2)
+    g_mu_x = g * (mu_y * common - mu_x * spread)
+    g_mu_y = g * (mu_x * common - mu_y * spread)
+    g_xy = g * 2 * a1 / d
+    g_sq = -g * s / b2
+    t_mu_x, t_mu_y, t_xy, t_sq = _box3_adjoint(jnp.stack([g_mu_x, g_mu_y, g_xy, g_sq]))
+    return t_mu_x + 2 * x * t_sq + y * t_xy, t_mu_y + 2 * y * t_sq + x * t_xy
+
+
+_ssim.defvjp(_ssim_fwd, _ssim_bwd)
 
 
 def ssim_dissimilarity(x, y):
     r"""Per-pixel ``clip((1 - SSIM(x, y)) / 2, 0, 1)``, averaged over channels.
 
     The Monodepth2 convention: 3x3 box-filter statistics with reflection padding 1,
-    ``C1 = 0.01^2``, ``C2 = 0.03^2``, for images in [0, 1].
+    ``C1 = 0.01^2``, ``C2 = 0.03^2``, for images in [0, 1]. Differentiable in both
+    images (a hand-written VJP, see ``_ssim``).
 
     Args:
-      x, y: ``[h, w, C]`` images.
+      x, y: ``[h, w, C]`` images (``h, w >= 2``).
 
     Returns:
       ``[h, w]`` dissimilarity in [0, 1].
@@ -48,13 +117,8 @@ def ssim_dissimilarity(x, y):
     c = Contract("ssim_dissimilarity")
     x = c.floating("x", x, "h w C")
     y = c.floating("y", y, "h w C", like=x)
-    mu_x, mu_y = _box3(x), _box3(y)
-    sigma_x = _box3(x * x) - mu_x**2
-    sigma_y = _box3(y * y) - mu_y**2
-    sigma_xy = _box3(x * y) - mu_x * mu_y
-    n = (2 * mu_x * mu_y + SSIM_C1) * (2 * sigma_xy + SSIM_C2)
-    d = (mu_x**2 + mu_y**2 + SSIM_C1) * (sigma_x + sigma_y + SSIM_C2)
-    return jnp.mean(jnp.clip((1 - n / d) / 2, 0, 1), axis=-1)
+    x, y = jnp.moveaxis(x, -1, 0), jnp.moveaxis(y, -1, 0)
+    return jnp.mean(jnp.clip((1 - _ssim(x, y)) / 2, 0, 1), axis=0)
 
 
 def reprojection_error(target, pred, *, alpha: float = 0.85):

@@ -2,8 +2,10 @@
 
 import cv2
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax.test_util import check_grads
 
 from sdjax import losses as L
 from tests.losses import scenes
@@ -30,6 +32,46 @@ def test_ssim_and_re_match_numpy(seed):
     re_ref = 0.85 * ref + 0.15 * np.abs(x - y).mean(-1)
     np.testing.assert_allclose(L.reprojection_error(x, y), re_ref, atol=1e-5)
     np.testing.assert_allclose(L.reprojection_error(x, y, alpha=0.5), 0.5 * ref + 0.5 * np.abs(x - y).mean(-1), atol=1e-5)
+
+
+def _autodiff_ssim(x, y):
+    """The same formula written plainly in jnp (channels last, reflect padding): autodiff
+    of it is the reference for the hand-written VJP."""
+    def box(a):
+        p = jnp.pad(a, ((1, 1), (1, 1), (0, 0)), mode="reflect")
+        return sum(p[i : i + a.shape[0], j : j + a.shape[1]] for i in range(3) for j in range(3)) / 9
+    mx, my = box(x), box(y)
+    sx, sy, sxy = box(x * x) - mx**2, box(y * y) - my**2, box(x * y) - mx * my
+    c1, c2 = 0.01**2, 0.03**2
+    ssim = ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx**2 + my**2 + c1) * (sx + sy + c2))
+    return jnp.mean(jnp.clip((1 - ssim) / 2, 0, 1), axis=-1)
+
+
+@pytest.mark.parametrize("h, w, c", [(2, 2, 1), (3, 7, 3), (8, 5, 2)])
+def test_ssim_gradients_equal_autodiff_of_the_plain_formula(h, w, c):
+    # 2 is the smallest side reflection padding allows (the folded border rows coincide).
+    rng = np.random.default_rng(h * w * c)
+    x = jnp.asarray(rng.uniform(size=(h, w, c)))
+    y = jnp.asarray(np.clip(np.asarray(x) + rng.normal(scale=0.3, size=x.shape), 0, 1))
+    ct = jnp.asarray(rng.normal(size=(h, w)))
+
+    @jax.jit
+    def value_and_pullback(x, y):
+        (a, pa), (b, pb) = jax.vjp(L.ssim_dissimilarity, x, y), jax.vjp(_autodiff_ssim, x, y)
+        return (a, b), list(zip(pa(ct), pb(ct)))
+
+    (got, want), grads = value_and_pullback(x, y)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    for g, r in grads:
+        np.testing.assert_allclose(g, r, rtol=1e-9, atol=1e-9)
+
+
+def test_ssim_gradients_pass_numerical_check():
+    rng = np.random.default_rng(7)
+    x, y = jnp.asarray(rng.uniform(size=(6, 5, 3))), jnp.asarray(rng.uniform(size=(6, 5, 3)))
+    # The raw SSIM map (no clip, whose kinks a finite difference may straddle).
+    check_grads(lambda x, y: L.photometric._ssim(jnp.moveaxis(x, -1, 0), jnp.moveaxis(y, -1, 0)), (x, y),
+                order=1, modes=("rev",))
 
 
 def test_re_is_zero_for_identical_images_and_at_most_one():
