@@ -106,7 +106,8 @@ def ssim_dissimilarity(x, y):
 
     The Monodepth2 convention: 3x3 box-filter statistics with reflection padding 1,
     ``C1 = 0.01^2``, ``C2 = 0.03^2``, for images in [0, 1]. Differentiable in both
-    images (a hand-written VJP, see ``_ssim``).
+    images by reverse mode (``jax.grad``, ``jax.vjp``: a hand-written VJP, see ``_ssim``);
+    forward mode (``jax.jvp``, ``jax.jacfwd``) raises, as for any ``jax.custom_vjp``.
 
     Args:
       x, y: ``[h, w, C]`` images (``h, w >= 2``).
