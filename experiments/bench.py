@@ -90,8 +90,9 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
     jax.block_until_ready(pose_fn(state.params, images["images"]))
     infer = _median_time(lambda: depth_fn(state.params, x, s), infer_runs)
     pose = _median_time(lambda: pose_fn(state.params, images["images"]), infer_runs)
-    return {"height": cfg.height, "width": cfg.width, "batch": batch, "params": sum(int(x.size) for x in jax.tree.leaves(state.params)),
-            "compile_s": compile_s, "step_median_s": step_s,
+    params = sum(int(x.size) for x in jax.tree.leaves(state.params))
+    return {"height": cfg.height, "width": cfg.width, "batch": batch, "params": params, "compile_s": compile_s,
+            "step_median_s": step_s,
             "snippets_per_s": batch / step_s, "gflop_per_step": flops / 1e9, "gflops": flops / 1e9 / step_s,
             "peak_fraction": flops / 1e9 / step_s / peak, "infer_median_ms": infer * 1e3, "pose_median_ms": pose * 1e3,
             "peak_memory_mb": _peak_memory_mb()}
