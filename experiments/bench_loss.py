@@ -1,0 +1,107 @@
+"""The loss alone: forward and backward of the paper's objective, term by term, and SSIM's
+hand-written VJP against autodiff of the same formula.
+
+    python experiments/bench_loss.py                       # 128 x 416, batch 4
+    python experiments/bench_loss.py --height 256 --width 832 --json runs/bench_loss.json
+
+The objective (all terms, then each term alone) runs on a batch of synthetic snippets with
+fixed depths and poses, jitted and vmapped as in the train step; timed are the forward
+pass and the gradient with respect to the depths and poses. SSIM is timed on the maps the
+step computes (batch x 4 scales x 2 sources at full resolution): ``_ssim`` with its VJP,
+and ``_ssim.fun`` (the same formula, no custom VJP) under autodiff. Medians after
+compilation, milliseconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sdjax import losses
+from sdjax.data.pipeline import SyntheticSource
+from sdjax.losses import photometric
+from sdjax.losses.objective import TERMS, ObjectiveConfig
+
+
+def _median_ms(fn, args, runs: int) -> float:
+    fn = jax.jit(fn)
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e3
+
+
+def objective_rows(height: int, width: int, batch: int, runs: int) -> list[dict]:
+    source = SyntheticSource(seed=0, drives=1, frames=batch + 2, height=height, width=width, semantic_noise=0.5,
+                             flip=False, jitter=False)
+    b = source.batch(0, batch)
+    rng = np.random.default_rng(0)
+    depths = [jnp.asarray(5 + rng.uniform(size=(batch, 3, height >> s, width >> s)), jnp.float32) for s in range(4)]
+    T = jnp.broadcast_to(jnp.eye(4, dtype=jnp.float32), (batch, 2, 4, 4)).at[..., 2, 3].set(0.5)
+    rows = []
+    for terms in [TERMS] + [(t,) for t in TERMS]:
+        objective = functools.partial(losses.objective, config=ObjectiveConfig(terms=terms))
+
+        def loss(depths, T, objective=objective):
+            keys = jax.random.split(jax.random.key(0), batch)
+            total, _, _ = jax.vmap(lambda im, d, T_, s, K, k: objective(im, d, T_, s, K, key=k))(
+                b["images"], depths, T, b["semantics"], b["K"], keys)
+            return jnp.mean(total)
+
+        rows.append({"terms": "all" if terms == TERMS else terms[0],
+                     "forward_ms": _median_ms(loss, (depths, T), runs),
+                     "forward_backward_ms": _median_ms(jax.grad(loss, argnums=(0, 1)), (depths, T), runs)})
+    return rows
+
+
+def ssim_rows(height: int, width: int, batch: int, runs: int) -> list[dict]:
+    n = batch * 4 * 2  # snippets x scales x sources, all at full resolution
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(rng.uniform(size=(n, 3, height, width)), jnp.float32)
+    y = jnp.asarray(rng.uniform(size=(n, 3, height, width)), jnp.float32)
+    rows = []
+    for name, fn in (("hand-written VJP", photometric._ssim), ("autodiff", photometric._ssim.fun)):
+        total = lambda x, y, fn=fn: jnp.sum(jax.vmap(fn)(x, y))  # noqa: E731
+        rows.append({"ssim": name, "maps": n, "forward_ms": _median_ms(total, (x, y), runs),
+                     "forward_backward_ms": _median_ms(jax.grad(total, argnums=(0, 1)), (x, y), runs)})
+    return rows
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--height", type=int, default=128)
+    p.add_argument("--width", type=int, default=416)
+    p.add_argument("--batch", type=int, default=4)
+    p.add_argument("--runs", type=int, default=5, help="timed runs per row (default: 5)")
+    p.add_argument("--json", help="write the results here")
+    args = p.parse_args()
+    if min(args.height, args.width) < 16 or args.batch < 1 or args.runs < 1:
+        p.error(f"need height, width >= 16 and batch, runs >= 1; got {args.height}x{args.width}, "
+                f"batch {args.batch}, runs {args.runs}")
+    obj = objective_rows(args.height, args.width, args.batch, args.runs)
+    ssim = ssim_rows(args.height, args.width, args.batch, args.runs)
+    print(f"objective at {args.height}x{args.width}, batch {args.batch}, on {jax.devices()[0].device_kind}:\n")
+    print("| terms | forward (ms) | forward + backward (ms) |\n|---|---|---|")
+    for r in obj:
+        print(f"| {r['terms']} | {r['forward_ms']:.0f} | {r['forward_backward_ms']:.0f} |")
+    print(f"\nSSIM on the step's {ssim[0]['maps']} maps:\n")
+    print("| SSIM | forward (ms) | forward + backward (ms) |\n|---|---|---|")
+    for r in ssim:
+        print(f"| {r['ssim']} | {r['forward_ms']:.0f} | {r['forward_backward_ms']:.0f} |")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"args": vars(args), "objective": obj, "ssim": ssim}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
