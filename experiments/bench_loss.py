@@ -17,28 +17,17 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bench_layers import _median_ms  # the same timer (this folder; run as a script)
 from sdjax import losses
 from sdjax.data.pipeline import SyntheticSource
 from sdjax.losses import photometric
 from sdjax.losses.objective import TERMS, ObjectiveConfig
-
-
-def _median_ms(fn, args, runs: int) -> float:
-    fn = jax.jit(fn)
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e3
 
 
 def objective_rows(height: int, width: int, batch: int, runs: int) -> list[dict]:
@@ -59,8 +48,8 @@ def objective_rows(height: int, width: int, batch: int, runs: int) -> list[dict]
             return jnp.mean(total)
 
         rows.append({"terms": "all" if terms == TERMS else terms[0],
-                     "forward_ms": _median_ms(loss, (depths, T), runs),
-                     "forward_backward_ms": _median_ms(jax.grad(loss, argnums=(0, 1)), (depths, T), runs)})
+                     "forward_ms": _median_ms(jax.jit(loss), depths, T, runs=runs),
+                     "forward_backward_ms": _median_ms(jax.jit(jax.grad(loss, argnums=(0, 1))), depths, T, runs=runs)})
     return rows
 
 
@@ -72,8 +61,8 @@ def ssim_rows(height: int, width: int, batch: int, runs: int) -> list[dict]:
     rows = []
     for name, fn in (("hand-written VJP", photometric._ssim), ("autodiff", photometric._ssim.fun)):
         total = lambda x, y, fn=fn: jnp.sum(jax.vmap(fn)(x, y))  # noqa: E731
-        rows.append({"ssim": name, "maps": n, "forward_ms": _median_ms(total, (x, y), runs),
-                     "forward_backward_ms": _median_ms(jax.grad(total, argnums=(0, 1)), (x, y), runs)})
+        rows.append({"ssim": name, "maps": n, "forward_ms": _median_ms(jax.jit(total), x, y, runs=runs),
+                     "forward_backward_ms": _median_ms(jax.jit(jax.grad(total, argnums=(0, 1))), x, y, runs=runs)})
     return rows
 
 
