@@ -43,11 +43,9 @@ def bilinear(image, uv):
     image = c.floating("image", image, "H W C")
     uv = c.floating("uv", uv, "... 2")
     H, W, _ = image.shape
-    (iv0, iv1, iu0, iu1), (fu, fv) = _corners(uv, H, W)
+    corners, (fu, fv) = _corners(uv, H, W)
     fu, fv = fu[..., None].astype(image.dtype), fv[..., None].astype(image.dtype)
-    top = image[iv0, iu0] * (1 - fu) + image[iv0, iu1] * fu
-    bottom = image[iv1, iu0] * (1 - fu) + image[iv1, iu1] * fu
-    values = top * (1 - fv) + bottom * fv
+    values = _blend(lambda i, j: image[i, j], corners, fu, fv)
     return values, _in_bounds(uv[..., 0], uv[..., 1], H, W)
 
 
@@ -64,6 +62,14 @@ def _corners(uv, H: int, W: int):
     iu0 = u0.astype(jnp.int32)
     iv0 = v0.astype(jnp.int32)
     return (iv0, jnp.minimum(iv0 + 1, H - 1), iu0, jnp.minimum(iu0 + 1, W - 1)), (uc - u0, vc - v0)
+
+
+def _blend(corner, corners, fu, fv):
+    """Bilinear blend of ``corner(row, col)`` at the four neighbours from ``_corners``."""
+    iv0, iv1, iu0, iu1 = corners
+    top = corner(iv0, iu0) * (1 - fu) + corner(iv0, iu1) * fu
+    bottom = corner(iv1, iu0) * (1 - fu) + corner(iv1, iu1) * fu
+    return top * (1 - fv) + bottom * fv
 
 
 def bilinear_label_agreement(labels, uv, labels_tgt, *, dtype=jnp.float32):
@@ -88,12 +94,8 @@ def bilinear_label_agreement(labels, uv, labels_tgt, *, dtype=jnp.float32):
     uv = c.floating("uv", uv, "h w 2")
     labels_tgt = c.integer("labels_tgt", labels_tgt, "h w")
     H, W = labels.shape
-    (iv0, iv1, iu0, iu1), (fu, fv) = _corners(uv, H, W)
-    fu, fv = fu.astype(dtype), fv.astype(dtype)
-    same = lambda i, j: (labels[i, j] == labels_tgt).astype(dtype)  # noqa: E731
-    top = same(iv0, iu0) * (1 - fu) + same(iv0, iu1) * fu
-    bottom = same(iv1, iu0) * (1 - fu) + same(iv1, iu1) * fu
-    return top * (1 - fv) + bottom * fv
+    corners, (fu, fv) = _corners(uv, H, W)
+    return _blend(lambda i, j: (labels[i, j] == labels_tgt).astype(dtype), corners, fu.astype(dtype), fv.astype(dtype))
 
 
 def nearest(labels, uv):

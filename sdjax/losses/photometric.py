@@ -73,8 +73,7 @@ def _ssim(x, y):
     filter on the four cotangent maps stacked): autodiff of the same formula gives the
     same numbers (``tests/losses/test_photometric.py``) but XLA:CPU ran it 6-7x slower
     than the forward pass."""
-    _, _, a1, a2, b1, b2 = _ssim_parts(x, y)
-    return a1 * a2 / (b1 * b2)
+    return _ssim_fwd(x, y)[0]
 
 
 def _ssim_fwd(x, y):
