@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import nnx
 
+from bench import _median_time  # the harness's timer (this folder; run as a script)
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
 
@@ -68,13 +67,8 @@ def _op(layer: dict, impl: str):
 
 
 def _median_ms(fn, *args, runs: int) -> float:
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+    jax.block_until_ready(fn(*args))  # compile and allocate first: not timed
+    return 1e3 * _median_time(lambda: fn(*args), runs)
 
 
 def time_layer(layer: dict, impl: str, runs: int) -> dict:
