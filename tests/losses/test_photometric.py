@@ -9,6 +9,7 @@ from jax.test_util import check_grads
 
 from sdjax import losses as L
 from tests.losses import scenes
+from tests.pullbacks import values_and_pullbacks
 
 
 def _numpy_ssim_dissimilarity(x, y):
@@ -53,14 +54,7 @@ def test_ssim_gradients_equal_autodiff_of_the_plain_formula(h, w, c):
     rng = np.random.default_rng(h * w * c)
     x = jnp.asarray(rng.uniform(size=(h, w, c)))
     y = jnp.asarray(np.clip(np.asarray(x) + rng.normal(scale=0.3, size=x.shape), 0, 1))
-    ct = jnp.asarray(rng.normal(size=(h, w)))
-
-    @jax.jit
-    def value_and_pullback(x, y):
-        (a, pa), (b, pb) = jax.vjp(L.ssim_dissimilarity, x, y), jax.vjp(_autodiff_ssim, x, y)
-        return (a, b), list(zip(pa(ct), pb(ct)))
-
-    (got, want), grads = value_and_pullback(x, y)
+    (got, want), grads = values_and_pullbacks(L.ssim_dissimilarity, _autodiff_ssim, x, y, seed=h * w * c)
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     for g, r in grads:
         np.testing.assert_allclose(g, r, rtol=1e-9, atol=1e-9)

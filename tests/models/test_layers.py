@@ -9,6 +9,7 @@ from jax.test_util import check_grads
 
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
+from tests.pullbacks import values_and_pullbacks
 
 DN = ("NHWC", "HWIO", "NHWC")
 # (N, H, W, C, Co, k, stride): 3x3 / 5x5 / 7x7, strides 1 and 2, odd and even sizes, a 1x1,
@@ -16,20 +17,6 @@ DN = ("NHWC", "HWIO", "NHWC")
 CONVS = [(2, 9, 11, 3, 4, 3, 1), (2, 9, 11, 3, 4, 3, 2), (2, 10, 12, 3, 4, 7, 2), (2, 10, 13, 5, 4, 5, 2),
          (1, 8, 8, 3, 2, 5, 1), (2, 7, 9, 4, 3, 1, 1), (1, 6, 7, 70, 5, 3, 1), (1, 6, 7, 5, 66, 3, 1),
          (2, 1, 4, 6, 5, 3, 1), (2, 2, 7, 6, 5, 3, 2)]
-
-
-def _vjps(f, g, *args, seed=0):
-    """Values and cotangent pullbacks of ``f`` and ``g``, each jitted (one compile per
-    case instead of an op-by-op dispatch of every slice and phase)."""
-    shape = jax.eval_shape(f, *args).shape
-    ct = jnp.asarray(np.random.default_rng(seed).normal(size=shape))
-
-    @jax.jit
-    def both(*args):
-        (yf, vf), (yg, vg) = jax.vjp(f, *args), jax.vjp(g, *args)
-        return (yf, yg), list(zip(vf(ct), vg(ct)))
-
-    return both(*args)
 
 
 @pytest.fixture(params=["im2col", "conv"])
@@ -45,7 +32,7 @@ def test_conv_matches_lax_values_and_gradients(case, small_pixels):
     x, w = jnp.asarray(rng.normal(size=(N, H, W, C))), jnp.asarray(rng.normal(size=(k, k, C, Co)))
     p = (k - 1) // 2
     pad = ((p, p), (p, p))
-    (yf, yg), grads = _vjps(lambda x, w: L.conv(x, w, (s, s), pad),
+    (yf, yg), grads = values_and_pullbacks(lambda x, w: L.conv(x, w, (s, s), pad),
                             lambda x, w: jax.lax.conv_general_dilated(x, w, (s, s), pad, dimension_numbers=DN), x, w)
     np.testing.assert_allclose(yf, yg, rtol=1e-12, atol=1e-12)
     for got, want in grads:
@@ -57,7 +44,7 @@ def test_conv_transpose_matches_lax_same(case, small_pixels):
     N, H, W, C, Co, k = case
     rng = np.random.default_rng(2)
     x, w = jnp.asarray(rng.normal(size=(N, H, W, C))), jnp.asarray(rng.normal(size=(k, k, C, Co)))
-    (yf, yg), grads = _vjps(lambda x, w: L.conv_transpose(x, w, (2, 2)),
+    (yf, yg), grads = values_and_pullbacks(lambda x, w: L.conv_transpose(x, w, (2, 2)),
                             lambda x, w: jax.lax.conv_transpose(x, w, (2, 2), "SAME", dimension_numbers=DN), x, w)
     assert yf.shape == (N, 2 * H, 2 * W, Co)
     np.testing.assert_allclose(yf, yg, rtol=1e-12, atol=1e-12)
