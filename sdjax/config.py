@@ -99,6 +99,13 @@ class TrainConfig:
     lr_schedule: str = "constant"
     # Pose network channel multiplier.
     pose_width: float = 1.0
+    # Pose network outputs: factors on translation and rotation (SfMLearner, the paper's
+    # base: 0.01 both; sdjax: 1 for translation, see sdjax.models.pose_net), a zero head
+    # (SfMLearner: random) and inputs in [-1, 1] (True) or [0, 1].
+    pose_translation_scale: float = 1.0
+    pose_rotation_scale: float = 0.01
+    pose_zero_init: bool = True
+    pose_centred_inputs: bool = True
     # The depth network, the loss and the data.
     depth: DepthNetConfig = DepthNetConfig()
     loss: ObjectiveConfig = ObjectiveConfig()
@@ -120,8 +127,9 @@ class TrainConfig:
             raise ValueError(f"config b1, b2: must lie in [0, 1), got {self.b1}, {self.b2}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"config lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
-        if self.pose_width <= 0:
-            raise ValueError(f"config pose_width: must be positive, got {self.pose_width}")
+        for name in ("pose_width", "pose_translation_scale", "pose_rotation_scale"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"config {name}: must be positive, got {getattr(self, name)}")
 
 
 def _parse(text: str, typ, key: str):

@@ -123,12 +123,26 @@ def kitti_errors(gt_T_w_c: np.ndarray, pred_T_w_c: np.ndarray, *, lengths=LENGTH
     return float(np.mean(t_errs) * 100), float(np.degrees(np.mean(r_errs)) * 100), len(t_errs)
 
 
+def translation_angles(gt_rel: np.ndarray, pred_rel: np.ndarray) -> np.ndarray:
+    """Degrees between the predicted and the true translation of each adjacent pair.
+
+    Scale-free, so it separates a wrong *direction* (the sideways basin of a monocular
+    pose net) from the unknown scale. Pairs with no true motion give NaN.
+    """
+    a, b = np.asarray(gt_rel)[:, :3, 3], np.asarray(pred_rel)[:, :3, 3]
+    n = np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.where(n > 0, np.sum(a * b, axis=-1) / n, np.nan)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
 def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str = "sim3") -> dict:
     """All the pose numbers of one sequence from the predicted adjacent-pair transforms.
 
     Returns ``ate_5_mean/std`` and ``ate_3_mean/std`` (snippets), ``ate_rmse`` (the chained
     trajectory after ``alignment``), ``t_err`` (%) and ``r_err`` (deg/100 m), ``segments``,
-    ``frames`` and the aligned trajectory under ``"trajectory"`` (``[N, 4, 4]``).
+    ``t_angle_mean`` / ``t_angle_median`` (degrees between predicted and true pair
+    translations, ``translation_angles``), ``frames`` and the aligned trajectory under ``"trajectory"`` (``[N, 4, 4]``).
     """
     gt = np.asarray(gt_T_w_c, np.float64)
     pred_rel = np.asarray(pred_rel, np.float64)
@@ -140,6 +154,8 @@ def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str 
     for n in (5, 3):
         ates = snippet_ate(gt_rel, pred_rel, n) if len(gt) >= n else np.array([np.nan])
         out[f"ate_{n}_mean"], out[f"ate_{n}_std"] = float(np.mean(ates)), float(np.std(ates))
+    angles = translation_angles(gt_rel, pred_rel)
+    out["t_angle_mean"], out["t_angle_median"] = float(np.nanmean(angles)), float(np.nanmedian(angles))
     pred = align(gt[0] @ chain(pred_rel), gt, method=alignment)
     out["ate_rmse"] = ate_rmse(pred, gt)
     out["t_err"], out["r_err"], out["segments"] = kitti_errors(gt, pred)
@@ -178,9 +194,11 @@ def write_tum(path, T_w_c: np.ndarray, timestamps=None) -> Path:
 
 def format_table(results: dict[str, dict]) -> str:
     """A markdown table like the paper's Table 2 (plus the trajectory errors)."""
-    lines = ["| sequence | ATE 5-frame (m) | ATE 3-frame (m) | trajectory ATE (m) | t_err (%) | r_err (deg/100 m) |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| sequence | ATE 5-frame (m) | ATE 3-frame (m) | trajectory ATE (m) | t_err (%) | r_err (deg/100 m) "
+             "| translation direction error (deg) |",
+             "|---|---|---|---|---|---|---|"]
     for name, r in results.items():
         lines.append(f"| {name} | {r['ate_5_mean']:.4f} ± {r['ate_5_std']:.4f} | {r['ate_3_mean']:.4f} ± "
-                     f"{r['ate_3_std']:.4f} | {r['ate_rmse']:.3f} | {r['t_err']:.2f} | {r['r_err']:.2f} |")
+                     f"{r['ate_3_std']:.4f} | {r['ate_rmse']:.3f} | {r['t_err']:.2f} | {r['r_err']:.2f} | "
+                     f"{r.get('t_angle_mean', float('nan')):.1f} |")
     return "\n".join(lines)

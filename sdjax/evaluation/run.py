@@ -219,7 +219,7 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences=
                                               title=f"{name}: ATE {r['ate_rmse']:.2f} m"))
         results["sequences"][name] = r
     # The headline numbers (the JSON's top level): the mean over sequences.
-    for key in ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err"):
+    for key in ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean"):
         results[key] = float(np.mean([r[key] for r in results["sequences"].values()]))
     _save_json(json_path, results)
     return results

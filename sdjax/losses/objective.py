@@ -24,15 +24,17 @@ from sdjax import geometry as G
 from sdjax import sampling
 from sdjax._checks import Contract
 from sdjax.data import semantics as sem
-from sdjax.losses.photometric import image_loss, reprojection_error
-from sdjax.losses.points import point_loss
-from sdjax.losses.semantic import road_loss, semantic_loss, semantic_mismatch_mask
+from sdjax.losses.photometric import AUTOMASK_FILLS, image_loss, reprojection_error
+from sdjax.losses.points import POINT_ERRORS, point_loss
+from sdjax.losses.semantic import REDUCTIONS, road_loss, semantic_loss, semantic_mismatch_mask, smoothed_label_distance
 from sdjax.losses.smoothness import smoothness_loss
 
 __all__ = ["TERMS", "ObjectiveConfig", "objective", "warp_source"]
 
 #: The paper's five terms, in the order of its total loss.
 TERMS = ("img", "ss", "3d", "road", "smooth")
+#: The L_ss surrogates (ObjectiveConfig.ss_surrogate).
+SS_SURROGATES = ("smoothed", "bilinear")
 #: Frame indices of the sources and the target in a snippet (t-1, t, t+1).
 SOURCES, TARGET = (0, 2), 1
 
@@ -54,6 +56,30 @@ class ObjectiveConfig:
     semantic_mask: bool = True
     # Monodepth2's auto-mask bracket in L_img.
     automask: bool = True
+    # What an auto-masked pixel contributes to L_img: "identity" (sdjax's default,
+    # Monodepth2's code: the per-pixel minimum of the warped and the un-warped error, so a
+    # masked pixel costs its identity error) or "zero" (the paper's Eq. 8 as written: the
+    # bracket times the error; wrong motions that mask more pixels then score lower).
+    automask_fill: str = "identity"
+    # Training steps at the start without the auto-mask (0: the paper, always on). At the
+    # zero-motion start the auto-masked loss is lowered by *any* small motion (each pixel
+    # keeps whichever of warped and identity is lower), and most by a sideways one, whose
+    # uniform flow helps half the pixels at once; without the mask the true forward motion
+    # wins. A short warm-up lets the pose find the true direction first.
+    automask_warmup: int = 0
+    # L_ss over the two sources: "mean" (sdjax's default: minimum at the true geometry) or
+    # "min" (the paper's Eq. 6; not minimised at the truth, see semantic_loss).
+    ss_reduce: str = "mean"
+    # L_ss surrogate: "smoothed" (sdjax's default, smoothed_label_distance: unbiased at
+    # label boundaries) or "bilinear" (1 - bilinearly warped one-hot at the target class).
+    ss_surrogate: str = "smoothed"
+    # L_ss leaves out samples outside the source image (True, sdjax's default) or counts
+    # the border labels they take (False, the paper's text, which does not discuss them).
+    ss_valid_only: bool = True
+    # L_3D's point error: "relative" (sdjax's default: pe divided by the mean depth of the
+    # two points, invariant to the monocular scale) or "metric" (the paper's pe in metres,
+    # which a smaller scene always lowers).
+    point_error: str = "relative"
     # SSIM weight alpha in re (Eq. 2).
     alpha: float = 0.85
     # The paper's b, added to re where M = 1; must exceed any re (re <= 1).
@@ -81,6 +107,12 @@ class ObjectiveConfig:
             raise ValueError(f"ObjectiveConfig.h: must be positive (metres), got {self.h}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"ObjectiveConfig.alpha: must lie in [0, 1], got {self.alpha}")
+        for name, allowed in (("automask_fill", AUTOMASK_FILLS), ("ss_reduce", REDUCTIONS),
+                              ("ss_surrogate", SS_SURROGATES), ("point_error", POINT_ERRORS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"ObjectiveConfig.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        if self.automask_warmup < 0:
+            raise ValueError(f"ObjectiveConfig.automask_warmup: must be >= 0 steps, got {self.automask_warmup}")
         for name in ("w_img", "w_ss", "w_3d", "w_road", "w_smooth", "noise_scale"):
             if getattr(self, name) < 0:
                 raise ValueError(f"ObjectiveConfig.{name}: must be >= 0, got {getattr(self, name)}")
@@ -89,7 +121,8 @@ class ObjectiveConfig:
         return getattr(self, f"w_{term}")
 
 
-def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: int | None = None, labels_tgt=None):
+def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: int | None = None, labels_tgt=None,
+                label_distance: bool = False):
     r"""Synthesises the target view from one source: :math:`\hat I_{t'\to t}`, :math:`\hat S_{t'\to t}`.
 
     Args:
@@ -102,6 +135,8 @@ def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: 
       labels_tgt: ``[h, w]`` target labels: also return ``agreement``, the bilinearly
         warped one-hot read at the target's class (what ``L_ss`` needs of the one-hot
         warp, computed without it).
+      label_distance: with ``labels_tgt`` (and ``num_classes``), return
+        ``smoothed_label_distance`` as ``distance`` instead of ``agreement``.
 
     Returns:
       dict with ``uv`` ``[h, w, 2]``, ``points_src`` ``[h, w, 3]``, ``valid`` (in the source
@@ -112,10 +147,13 @@ def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: 
     image, in_bounds = sampling.bilinear(image_src, uv)
     labels, _ = sampling.nearest(labels_src, uv)
     out = {"uv": uv, "points_src": points_src, "valid": in_front & in_bounds, "image": image, "labels": labels}
-    if num_classes is not None:
+    if num_classes is not None and not label_distance:
         onehot = (labels_src[..., None] == jnp.arange(num_classes)).astype(image_src.dtype)
         out["onehot"], _ = sampling.bilinear(onehot, uv)
-    if labels_tgt is not None:
+    if labels_tgt is not None and label_distance:
+        out["distance"] = smoothed_label_distance(labels_tgt, labels_src, uv, num_classes=num_classes or sem.NUM_CLASSES,
+                                                  dtype=image_src.dtype)
+    elif labels_tgt is not None:
         out["agreement"] = sampling.bilinear_label_agreement(labels_src, uv, labels_tgt, dtype=image_src.dtype)
     return out
 
@@ -124,7 +162,8 @@ def _resize(x, shape):
     return x if x.shape == tuple(shape) else jax.image.resize(x, shape, method="linear")
 
 
-def objective(images, depths, T_src_tgt, semantics, K, *, key=None, config: ObjectiveConfig = ObjectiveConfig()):
+def objective(images, depths, T_src_tgt, semantics, K, *, key=None, step=None,
+              config: ObjectiveConfig = ObjectiveConfig()):
     r"""The total loss of one snippet, every term, and the per-pixel maps of the finest scale.
 
     Args:
@@ -135,6 +174,8 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, config: Obje
       semantics: ``[3, H, W]`` integer labels (Cityscapes trainIds, 255 ignore).
       K: ``[3, 3]`` intrinsics at ``H x W``.
       key: PRNG key for the auto-mask tie-break (None: no noise).
+      step: the training step (an integer, may be traced) for ``config.automask_warmup``;
+        None: past the warm-up.
       config: weights, switches and constants.
 
     Returns:
@@ -157,16 +198,22 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, config: Obje
     I_src, S_src = images[src], semantics[src]
     T_tgt_src = G.se3_inverse(T_src_tgt)
     want_agreement = "ss" in terms and not config.exact_ss
+    smoothed = want_agreement and config.ss_surrogate == "smoothed"
     re_identity = None
     if "img" in terms and config.automask:
         # The un-warped error depends on no prediction: once for every scale.
         re_identity = jax.vmap(lambda p: reprojection_error(I_t, p, alpha=config.alpha))(I_src)
 
+    automask_weight = None
+    if step is not None and config.automask_warmup > 0:
+        automask_weight = (jnp.asarray(step) >= config.automask_warmup).astype(images.dtype)
     per_scale, maps = [], {}
     for s, depth_s in enumerate(depths):
         D = _resize(depth_s, (3, H, W))
         warp = jax.vmap(
-            lambda T, im, lab: warp_source(D[TARGET], T, K, im, lab, labels_tgt=S_t if want_agreement else None)
+            lambda T, im, lab: warp_source(D[TARGET], T, K, im, lab, labels_tgt=S_t if want_agreement else None,
+                                           num_classes=config.num_classes if smoothed else None,
+                                           label_distance=smoothed)
         )(T_src_tgt, I_src, S_src)
         if config.semantic_mask:
             M = semantic_mismatch_mask(S_t, warp["labels"], warp["valid"])
@@ -176,20 +223,28 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, config: Obje
         if "img" in terms:
             k = None if key is None else jax.random.fold_in(key, s)
             v, m = image_loss(I_t, warp["image"], I_src, M, alpha=config.alpha, b=config.b,
-                              automask=config.automask, key=k, noise_scale=config.noise_scale,
-                              identity_error=re_identity)
+                              automask=config.automask, automask_fill=config.automask_fill,
+                              automask_weight=automask_weight, key=k,
+                              noise_scale=config.noise_scale, identity_error=re_identity)
             values.update(img=v, automask=jnp.mean(m["automask"]))
             scale_maps.update({f"img_{n}": x for n, x in m.items()})
         if "ss" in terms:
-            if want_agreement:
-                v, m = semantic_loss(S_t, warp["labels"], agreement=warp["agreement"])
+            ss_valid = warp["valid"] if config.ss_valid_only else None
+            if smoothed:
+                v, m = semantic_loss(S_t, warp["labels"], distance=warp["distance"], valid=ss_valid,
+                                     reduce=config.ss_reduce)
+            elif want_agreement:
+                v, m = semantic_loss(S_t, warp["labels"], agreement=warp["agreement"], valid=ss_valid,
+                                     reduce=config.ss_reduce)
             else:
                 onehot = jax.nn.one_hot(warp["labels"], config.num_classes, dtype=images.dtype)
-                v, m = semantic_loss(S_t, warp["labels"], onehot_warped=onehot)
+                v, m = semantic_loss(S_t, warp["labels"], onehot_warped=onehot, valid=ss_valid,
+                                     reduce=config.ss_reduce)
             values.update(ss=m["exact_value"] if config.exact_ss else v, ss_exact=m["exact_value"])
             scale_maps.update(ss=m["loss"], ss_exact=m["exact"])
         if "3d" in terms:
-            v, m = point_loss(G.backproject(D[TARGET], K), D[src], warp["uv"], T_tgt_src, M, K, h=config.h)
+            v, m = point_loss(G.backproject(D[TARGET], K), D[src], warp["uv"], T_tgt_src, M, K, h=config.h,
+                              error=config.point_error)
             values["3d"] = v
             scale_maps.update({f"3d_{n}": x for n, x in m.items()})
         if "road" in terms:

@@ -22,11 +22,14 @@ from sdjax._checks import Contract
 
 __all__ = ["auto_mask", "image_loss", "reprojection_error", "ssim_dissimilarity"]
 
+#: What an auto-masked pixel contributes to ``L_img`` (see ``image_loss``).
+AUTOMASK_FILLS = ("identity", "zero")
+
 SSIM_C1 = 0.01**2
 SSIM_C2 = 0.03**2
 
 
-def _box3(x):
+def box3(x):
     """3x3 mean filter with reflection padding (PyTorch ``ReflectionPad2d(1)``) over the
     last two axes of ``[..., h, w]``."""
     p = jnp.pad(x, ((0, 0),) * (x.ndim - 2) + ((1, 1), (1, 1)), mode="reflect")
@@ -37,7 +40,7 @@ def _box3(x):
 
 
 def _box3_adjoint(r):
-    """The adjoint (transpose) of ``_box3``: each value spread back over the 3x3 window
+    """The adjoint (transpose) of ``box3``: each value spread back over the 3x3 window
     it was averaged into, the reflected border rows and columns folded back onto the
     pixels they copy."""
 
@@ -53,11 +56,11 @@ def _box3_adjoint(r):
 
 
 def _ssim_parts(x, y):
-    mu_x, mu_y = _box3(x), _box3(y)
+    mu_x, mu_y = box3(x), box3(y)
     a1 = 2 * mu_x * mu_y + SSIM_C1
-    a2 = 2 * (_box3(x * y) - mu_x * mu_y) + SSIM_C2
+    a2 = 2 * (box3(x * y) - mu_x * mu_y) + SSIM_C2
     b1 = mu_x**2 + mu_y**2 + SSIM_C1
-    b2 = (_box3(x * x) - mu_x**2) + (_box3(y * y) - mu_y**2) + SSIM_C2
+    b2 = (box3(x * x) - mu_x**2) + (box3(y * y) - mu_y**2) + SSIM_C2
     return mu_x, mu_y, a1, a2, b1, b2
 
 
@@ -172,7 +175,8 @@ def auto_mask(min_error, min_identity_error, *, noise=None):
 
 
 def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: float = 2.0,
-               automask: bool = True, key=None, noise_scale: float = 1e-5, identity_error=None):
+               automask: bool = True, automask_fill: str = "identity", automask_weight=None, key=None,
+               noise_scale: float = 1e-5, identity_error=None):
     r"""``L_img``, the paper's Eq. (8): auto-masked minimum of ``mre = re + b M_{t'}``.
 
     .. math::
@@ -186,6 +190,16 @@ def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: flo
     constant factor, so the weights keep their meaning across resolutions). With
     ``mismatch = 0`` this is Monodepth2's ``L_p`` (Eq. 5).
 
+    What a masked pixel contributes (``automask_fill``). As written, the bracket zeroes
+    it (``"zero"``): then a mean over all pixels is lowered by any error that masks more
+    pixels, and from the zero-motion start a *sideways* translation, which explains few
+    pixels better than standing still, scores lower than the true forward motion (a
+    32x96, 250-step run ended 95 deg off the true direction). Monodepth2's code instead
+    takes the per-pixel minimum of the warped and the identity error (``"identity"``,
+    the default): a masked pixel costs its identity error (no gradient, as the bracket),
+    the kept pixels are the same, and the value is continuous in the prediction with its
+    minimum at the true motion.
+
     Args:
       target: ``[h, w, 3]`` target image.
       warped: ``[S, h, w, 3]`` sources warped into the target.
@@ -194,6 +208,9 @@ def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: flo
       alpha: SSIM weight of ``re``.
       b: the paper's constant ``b``.
       automask: apply the auto-mask bracket (False: plain minimum reprojection).
+      automask_fill: "identity" or "zero", see above.
+      automask_weight: optional scalar in [0, 1] (may be traced) blending the auto-masked
+        loss (1) with the plain minimum reprojection (0): the objective's warm-up.
       key: PRNG key for the auto-mask tie-break noise (None: no noise).
       noise_scale: standard deviation of that noise.
       identity_error: ``[S, h, w]`` ``re(target, sources)`` if already computed (it does
@@ -204,6 +221,8 @@ def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: flo
       ``[S, h, w]``, ``min_mre``, ``automask`` (float 0/1), ``selected_source`` (int).
     """
     c = Contract("image_loss")
+    if automask_fill not in AUTOMASK_FILLS:
+        raise ValueError(f"image_loss: argument `automask_fill` must be one of {AUTOMASK_FILLS}, got {automask_fill!r}")
     target = c.floating("target", target, "h w C")
     warped = c.floating("warped", warped, "S h w C", like=target)
     sources = c.floating("sources", sources, "S h w C", like=target)
@@ -218,12 +237,18 @@ def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: flo
             re_identity = c.floating("identity_error", identity_error, "S h w", like=target)
         noise = None if key is None else noise_scale * jax.random.normal(key, min_mre.shape, min_mre.dtype)
         mu = auto_mask(min_mre, jnp.min(re_identity, axis=0), noise=noise).astype(target.dtype)
+        # Masked pixels: the identity error (a constant of the prediction) or nothing.
+        fill = (1 - mu) * jnp.min(re_identity, axis=0) if automask_fill == "identity" else 0.0
+        if automask_weight is not None:
+            w = jnp.asarray(automask_weight, target.dtype)
+            mu, fill = w * mu + (1 - w) * (min_mre < b).astype(target.dtype), w * fill
     else:
         re_identity = jnp.zeros_like(re)
         # Without the auto-mask a pixel masked in every source is still dropped (its
         # mre exceeds b), so the constant b never enters the loss.
         mu = (min_mre < b).astype(target.dtype)
-    loss_map = mu * min_mre
+        fill = 0.0
+    loss_map = mu * min_mre + fill
     maps = {
         "loss": loss_map,
         "re": re,

@@ -9,16 +9,26 @@ from sdjax import geometry as G
 from sdjax import sampling
 from sdjax._checks import Contract
 
-__all__ = ["point_error", "point_loss"]
+__all__ = ["POINT_ERRORS", "point_error", "point_loss"]
+
+#: ``pe`` in metres (the paper) or relative to the points' depth (sdjax's default).
+POINT_ERRORS = ("relative", "metric")
 
 
-def point_error(points_tgt, depth_src, uv_src, T_tgt_src, K):
+def point_error(points_tgt, depth_src, uv_src, T_tgt_src, K, *, relative: bool = False):
     r"""``pe(P_t, P_hat_{t'->t}) = |P_t - T_{t'->t} P_{t'}|_1`` per target pixel.
 
     ``P_t = D_t(p_t) K^{-1} p_t`` (Eq. 10) is the target pixel's point;
     ``P_{t'} = D_{t'}(p_{t'}) K^{-1} p_{t'}`` (Eq. 11) lifts the reprojected location
     ``p_{t'}`` with the *source* depth map sampled bilinearly there; ``T_tgt_src`` (the
     paper's :math:`\hat T_{t' \to t}`) brings it back into the target frame (Eq. 12).
+
+    ``relative``: divide by the mean depth of the two points,
+    ``pe / ((z(P_t) + |z(P_hat)|) / 2)`` (floored at ``geometry.MIN_DEPTH``). In metres, a
+    monocular network can lower ``pe`` at no cost to any other term by shrinking the whole
+    scene (depth and translation together: 0.018 at 0.05x against 0.364 at 1x on a
+    synthetic snippet), which drives depth to its floor; the relative error is invariant
+    to that scale and keeps the paper's geometry otherwise.
 
     Args:
       points_tgt: ``[h, w, 3]`` target points ``P_t`` (``backproject(depth_tgt, K)``).
@@ -28,7 +38,7 @@ def point_error(points_tgt, depth_src, uv_src, T_tgt_src, K):
       K: ``[3, 3]`` intrinsics.
 
     Returns:
-      ``[h, w]`` L1 distance in metres (summed over x, y, z).
+      ``[h, w]`` L1 distance (summed over x, y, z) in metres, or relative.
     """
     c = Contract("point_error")
     points_tgt = c.floating("points_tgt", points_tgt, "h w 3")
@@ -39,10 +49,14 @@ def point_error(points_tgt, depth_src, uv_src, T_tgt_src, K):
     d_src, _ = sampling.bilinear(depth_src[..., None], uv_src)
     points_src = G.unproject(uv_src, d_src[..., 0], K)
     points_hat = G.transform_points(T_tgt_src, points_src)
-    return jnp.sum(jnp.abs(points_tgt - points_hat), axis=-1)
+    pe = jnp.sum(jnp.abs(points_tgt - points_hat), axis=-1)
+    if relative:
+        z = 0.5 * (points_tgt[..., 2] + jnp.abs(points_hat[..., 2]))
+        pe = pe / jnp.maximum(z, G.MIN_DEPTH)
+    return pe
 
 
-def point_loss(points_tgt, depths_src, uvs_src, T_tgt_src, mismatch, K, *, h: float = 1e3):
+def point_loss(points_tgt, depths_src, uvs_src, T_tgt_src, mismatch, K, *, h: float = 1e3, error: str = "relative"):
     r"""``L_3D``, the paper's Eq. (13): masked minimum over sources of ``mpe = pe + h M``.
 
     .. math::
@@ -62,17 +76,23 @@ def point_loss(points_tgt, depths_src, uvs_src, T_tgt_src, mismatch, K, *, h: fl
       mismatch: ``[S, h, w]`` ``M_{t'}`` (1 = exclude).
       K: ``[3, 3]`` intrinsics.
       h: the paper's constant ``h``.
+      error: "metric" (the paper's ``pe``, metres) or "relative" (see ``point_error``;
+        bounded by a few units for points in front of the cameras, so ``h`` still exceeds it).
 
     Returns:
       ``(value, maps)`` with maps ``loss``, ``pe`` ``[S, h, w]``, ``min_mpe``, ``keep``.
     """
     c = Contract("point_loss")
+    if error not in POINT_ERRORS:
+        raise ValueError(f"point_loss: argument `error` must be one of {POINT_ERRORS}, got {error!r}")
     points_tgt = c.floating("points_tgt", points_tgt, "h w 3")
     depths_src = c.floating("depths_src", depths_src, "S h w", like=points_tgt)
     uvs_src = c.floating("uvs_src", uvs_src, "S h w 2", like=points_tgt)
     T_tgt_src = c.floating("T_tgt_src", T_tgt_src, "S 4 4", like=points_tgt)
     mismatch = c.shape("mismatch", mismatch, "S h w").astype(points_tgt.dtype)
-    pe = jax.vmap(lambda d, uv, T: point_error(points_tgt, d, uv, T, K))(depths_src, uvs_src, T_tgt_src)
+    relative = error == "relative"
+    pe = jax.vmap(lambda d, uv, T: point_error(points_tgt, d, uv, T, K, relative=relative))(depths_src, uvs_src,
+                                                                                         T_tgt_src)
     min_mpe = jnp.min(pe + h * mismatch, axis=0)
     keep = (min_mpe < h).astype(points_tgt.dtype)
     loss_map = keep * min_mpe

@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from sdjax import sampling
 from sdjax._checks import Contract
 from sdjax.data import semantics as sem
+from sdjax.losses.photometric import box3
 
-__all__ = ["road_loss", "semantic_loss", "semantic_mismatch_mask"]
+__all__ = ["REDUCTIONS", "road_loss", "semantic_loss", "semantic_mismatch_mask", "smoothed_label_distance"]
+
+#: How ``L_ss`` combines its two sources: "mean" (sdjax's default) or "min" (the paper's Eq. 6).
+REDUCTIONS = ("mean", "min")
 
 
 def semantic_mismatch_mask(labels_tgt, labels_warped, valid, *, ignore_label: int = sem.IGNORE):
@@ -43,37 +48,93 @@ def semantic_mismatch_mask(labels_tgt, labels_warped, valid, *, ignore_label: in
     return (differ | ~valid.astype(bool)).astype(jnp.float32)
 
 
-def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=None, ignore_label: int = sem.IGNORE):
+def smoothed_label_distance(labels_tgt, labels_src, uv, *, num_classes: int = sem.NUM_CLASSES, dtype=jnp.float32):
+    r"""An unbiased differentiable label mismatch: ``0.5 |B(1_{S_t}) - bilinear(B(1_{S_{t'}}))(p_{t'})|^2``.
+
+    ``1_S`` is the one-hot map and ``B`` the 3x3 box filter (reflection padding): both
+    label maps are smoothed the same way before the source is sampled at ``uv``. Why not
+    the plain bilinear one-hot (``1 - <1_{S_t}, bilinear(1_{S_{t'}})>``)? Bilinear
+    interpolation of a *step* charges every label-boundary pixel in proportion to the
+    warp's fractional offset, so it prefers warps landing on pixel centres (the identity
+    warp scored 0.0085 against 0.0117 at the true geometry on exact labels). The smoothed
+    maps are piecewise linear across a boundary, bilinear sampling reproduces them at any
+    sub-pixel offset, and the squared distance is zero where the smoothed labels match,
+    so the true warp is a minimum at every pixel, boundary pixels included.
+
+    Values in [0, 1]: 0 for equal labels, 1 for different labels inside uniform regions.
+    An ``ignore`` label (not in ``0..num_classes-1``) has an all-zero one-hot.
+
+    Args:
+      labels_tgt: ``[h, w]`` integer target labels.
+      labels_src: ``[H, W]`` integer source labels.
+      uv: ``[h, w, 2]`` source pixel coordinates of each target pixel.
+      num_classes: one-hot width.
+      dtype: floating dtype of the result.
+
+    Returns:
+      ``[h, w]`` distance.
+    """
+    c = Contract("smoothed_label_distance")
+    labels_tgt = c.integer("labels_tgt", labels_tgt, "h w")
+    labels_src = c.integer("labels_src", labels_src, "H W")
+    uv = c.floating("uv", uv, "h w 2")
+    classes = jnp.arange(num_classes)
+    # Channels first: the box filter runs over the last two axes.
+    smooth = lambda lab: box3((lab[None] == classes[:, None, None]).astype(dtype))  # noqa: E731
+    src, _ = sampling.bilinear(jnp.moveaxis(smooth(labels_src), 0, -1), uv.astype(dtype))
+    return 0.5 * jnp.sum((jnp.moveaxis(smooth(labels_tgt), 0, -1) - src) ** 2, axis=-1)
+
+
+def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=None, distance=None, valid=None,
+                  reduce: str = "mean", ignore_label: int = sem.IGNORE):
     r"""``L_ss``, the paper's Eq. (6), exact and as a differentiable surrogate.
 
-    Exact (as written): :math:`L_{ss} = \sum_{u,v} \min_{t'} [S_t \ne \hat S_{t'\to t}]`
-    with the nearest-neighbour warp. Piecewise constant in depth and pose: its gradient is
-    zero almost everywhere.
+    Exact (as written, ``reduce="min"``): :math:`L_{ss} = \sum_{u,v} \min_{t'} [S_t \ne
+    \hat S_{t'\to t}]` with the nearest-neighbour warp. Piecewise constant in depth and
+    pose: its gradient is zero almost everywhere.
 
-    Surrogate (for training): :math:`\min_{t'} \big(1 - \langle \mathrm{onehot}(S_t),
-    \mathrm{bilinear}(\mathrm{onehot}(S_{t'}))(p_{t'}) \rangle\big)`, the share of the
-    bilinearly interpolated source labels that disagree with the target. Where the warp
-    lands on pixel centres the interpolated one-hot *is* the nearest label's one-hot, so
-    the surrogate equals the exact term; between centres it moves smoothly and its
-    gradient pulls a pixel towards source pixels of its class.
+    The reduction over the two sources. The paper takes the per-pixel minimum, as for
+    ``L_img``. For labels that is not minimised by the true geometry: the sources are
+    displaced in opposite directions by a depth or pose error, and with label noise and
+    thin structures the minimum of two independent mismatch maps is *lower* after such a
+    displacement than at the truth (measured on a synthetic snippet, GT pose: 0.0479 at GT
+    depth, 0.0477 with every pixel at 100 m, 0.0468 at 0.5x; a 0.2 m sideways pose error
+    0.0446; the truth a local *maximum* along pitch). ``reduce="mean"`` (sdjax's default)
+    averages the sources and has its minimum at the truth along depth scale and every
+    pose axis (``tests/losses/test_landscape.py``); ``reduce="min"`` is the paper's form.
 
-    Samples outside the source image take the border's labels in both forms (border
-    padding, as for the images). The paper's bracket says nothing about such samples;
-    counting them as mismatches instead would make the surrogate jump from ``1 - agree``
-    to 1 as a sample crosses the edge, and its gradient would not see those jumps. (The
-    mask ``M_{t'}`` does mark them, so ``L_img`` and ``L_3D`` skip them.)
+    Surrogates (for training), one of three per-source disagreement maps in [0, 1]:
 
+    * ``distance``: ``smoothed_label_distance`` (sdjax's default, unbiased at label
+      boundaries);
+    * ``onehot_warped``: bilinearly warped one-hot source labels, disagreement
+      :math:`1 - \langle 1_{S_t}, \mathrm{bilinear}(1_{S_{t'}})(p_{t'}) \rangle`;
+    * ``agreement``: the same as ``onehot_warped`` from the inner products themselves
+      (``sampling.bilinear_label_agreement``: the same numbers without the one-hot maps).
+
+    Where the warp lands on pixel centres inside uniform regions every surrogate equals
+    the exact term.
+
+    Samples outside the source image (``valid`` False) are left out of the reduction: a
+    pixel takes the mean (or minimum) over the sources whose sample is inside the image,
+    and a pixel with none drops out of the mean; the mean is over the pixels counted, so
+    pushing samples out of view lowers nothing. The paper's bracket says nothing about
+    such samples; with border padding alone they count the border's labels, a mismatch
+    that a shorter forward motion or a larger depth removes (on a synthetic snippet 19 % of
+    the t+1 samples leave the image at the true motion, and the minimum moved to 1.25x
+    depth). Without ``valid`` every sample counts.
     Target pixels labelled ``ignore_label`` are left out of both means; a warped source
-    label ``ignore_label`` counts as a disagreement in both (its one-hot is all zeros).
-    The paper sums over pixels; here the sum is divided by the labelled pixel count.
+    label ``ignore_label`` counts as a disagreement in the exact form. The paper sums over
+    pixels; here the sum is divided by the labelled pixel count.
 
     Args:
       labels_tgt: ``[h, w]`` integer target labels ``S_t``.
       labels_warped: ``[S, h, w]`` integer nearest-neighbour warped source labels.
       onehot_warped: ``[S, h, w, C]`` bilinearly warped one-hot source labels.
-      agreement: instead of ``onehot_warped``, the ``[S, h, w]`` inner products
-        ``<onehot(S_t), onehot_warped>`` themselves
-        (``sampling.bilinear_label_agreement``: the same numbers without the one-hot maps).
+      agreement: ``[S, h, w]`` inner products ``<onehot(S_t), onehot_warped>``.
+      distance: ``[S, h, w]`` per-source disagreement maps (``smoothed_label_distance``).
+      valid: ``[S, h, w]`` bool, the sample lies inside the source image (None: all do).
+      reduce: "mean" or "min" over the sources (see above).
 
     Returns:
       ``(value, maps)``: ``value`` is the surrogate; maps ``loss`` (surrogate per pixel),
@@ -82,19 +143,30 @@ def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=No
     c = Contract("semantic_loss")
     labels_tgt = c.integer("labels_tgt", labels_tgt, "h w")
     labels_warped = c.integer("labels_warped", labels_warped, "S h w")
-    if (onehot_warped is None) == (agreement is None):
-        raise ValueError("semantic_loss: pass exactly one of `onehot_warped` and `agreement`")
-    if agreement is None:
+    if sum(x is not None for x in (onehot_warped, agreement, distance)) != 1:
+        raise ValueError("semantic_loss: pass exactly one of `onehot_warped`, `agreement` and `distance`")
+    if reduce not in REDUCTIONS:
+        raise ValueError(f"semantic_loss: argument `reduce` must be one of {REDUCTIONS}, got {reduce!r}")
+    if onehot_warped is not None:
         onehot_warped = c.floating("onehot_warped", onehot_warped, "S h w C")
-        dtype = onehot_warped.dtype
-        onehot_tgt = (labels_tgt[..., None] == jnp.arange(onehot_warped.shape[-1])).astype(dtype)
-        agree = jnp.sum(onehot_warped * onehot_tgt, axis=-1)
+        onehot_tgt = (labels_tgt[..., None] == jnp.arange(onehot_warped.shape[-1])).astype(onehot_warped.dtype)
+        disagree = 1.0 - jnp.sum(onehot_warped * onehot_tgt, axis=-1)
+    elif agreement is not None:
+        disagree = 1.0 - c.floating("agreement", agreement, "S h w")
     else:
-        agree = c.floating("agreement", agreement, "S h w")
-        dtype = agree.dtype
-    labelled = (labels_tgt != ignore_label).astype(dtype)
-    surrogate = jnp.min(1.0 - agree, axis=0) * labelled
-    exact = jnp.min((labels_warped != labels_tgt).astype(dtype), axis=0) * labelled
+        disagree = c.floating("distance", distance, "S h w")
+    dtype = disagree.dtype
+    v = jnp.ones(disagree.shape, dtype) if valid is None else c.shape("valid", valid, "S h w").astype(dtype)
+    n_valid = jnp.sum(v, axis=0)
+
+    def combine(x):
+        if reduce == "mean":
+            return jnp.sum(x * v, axis=0) / jnp.maximum(n_valid, 1.0)
+        return jnp.min(jnp.where(v > 0, x, jnp.inf), axis=0)
+
+    labelled = ((labels_tgt != ignore_label) & (n_valid > 0)).astype(dtype)
+    surrogate = jnp.where(labelled > 0, combine(disagree), 0.0)
+    exact = jnp.where(labelled > 0, combine((labels_warped != labels_tgt).astype(dtype)), 0.0)
     n = jnp.maximum(jnp.sum(labelled), 1.0)
     maps = {"loss": surrogate, "exact": exact, "exact_value": jnp.sum(exact) / n}
     return jnp.sum(surrogate) / n, maps

@@ -21,6 +21,7 @@ Each upsampled map is cropped to its skip connection's shape, as SfMLearner's
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -58,6 +59,11 @@ class DepthNetConfig:
     # Monodepth2's depth range.
     min_depth: float = 0.1
     max_depth: float = 100.0
+    # Depth the untrained network predicts (metres; the bias of the disparity heads), or
+    # 0 for a zero bias (SfMLearner, Monodepth2: about 0.2 m, two octaves from the 0.1 m
+    # floor). 10 m is a typical street depth: with a pose net that outputs metres per
+    # frame the scale starts near the truth.
+    init_depth: float = 10.0
     # How convolutions are computed: "fast" (sdjax.models.layers: phase-decomposed
     # transposed convolutions, GEMM weight gradients) or "xla" (Flax's plain layers, the
     # reference). The same function to float rounding; parameters are shared.
@@ -72,8 +78,18 @@ class DepthNetConfig:
             raise ValueError(f"DepthNetConfig.disp_mapping: expected 'sfmlearner' or 'monodepth2', got {self.disp_mapping!r}")
         if not 0 < self.min_depth < self.max_depth:
             raise ValueError(f"DepthNetConfig: need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
+        lo, hi = self.depth_range()
+        if self.init_depth != 0 and not lo < self.init_depth < hi:
+            raise ValueError(f"DepthNetConfig.init_depth: must lie inside the depth range ({lo:.3g}, {hi:.3g}) or be 0, "
+                             f"got {self.init_depth}")
         if self.conv_impl not in IMPLS:
             raise ValueError(f"DepthNetConfig.conv_impl: expected one of {IMPLS}, got {self.conv_impl!r}")
+
+    def depth_range(self) -> tuple[float, float]:
+        """The nearest and farthest depth the disparity mapping can output."""
+        if self.disp_mapping == "sfmlearner":
+            return 1.0 / (self.alpha + self.beta), 1.0 / self.beta
+        return self.min_depth, self.max_depth
 
     def kernels(self) -> tuple[int, ...]:
         return tuple(self.first_kernels) + (3,) * 10
@@ -144,6 +160,19 @@ class DepthNet(nnx.Module):
         self.upconvs = nnx.List(ups)
         self.iconvs = nnx.List(iconvs)
         self.predict = nnx.List([_conv(c, 1, 3, 1, rngs, config.conv_impl) for c in dec[3:]])
+        if config.init_depth:
+            for head in self.predict:
+                head.bias[...] = jnp.full_like(head.bias[...], self.disparity_to_logit(1.0 / config.init_depth))
+
+    def disparity_to_logit(self, disparity: float) -> float:
+        """The pre-sigmoid value that ``sigmoid_to_disparity`` maps to ``disparity``."""
+        c = self.config
+        if c.disp_mapping == "sfmlearner":
+            p = (disparity - c.beta) / c.alpha
+        else:
+            lo, hi = 1.0 / c.max_depth, 1.0 / c.min_depth
+            p = (disparity - lo) / (hi - lo)
+        return math.log(p) - math.log1p(-p)
 
     def sigmoid_to_disparity(self, x):
         c = self.config

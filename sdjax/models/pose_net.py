@@ -2,7 +2,17 @@ r"""The pose network: SfMLearner's, on the three frames stacked along the channe
 
 7 stride-2 convolutions (16, 32, 64, 128, 256, 256, 256 channels; kernels 7, 5, 3, ...,
 ReLU after each), a 1x1 convolution to 6 numbers per adjacent pair, the spatial mean, and
-a factor 0.01 (SfMLearner's, so initial poses are near the identity).
+output factors.
+
+SfMLearner multiplies all six outputs by 0.01 and starts from a random head. sdjax's
+defaults differ, each measured on the synthetic world (README, "the paper says / sdjax
+does"): the translation factor is 1 (rotation keeps 0.01), so the learned translation
+reaches metres per frame within a hundred steps and the depth network's fixed range
+(0.1-100 m) covers the scene (with 0.01 the translation crept to 0.012 m/frame in 600
+steps, the true 3 m nearest depth would have needed 0.034 m, below the 0.1 m floor, and
+7.5 % of the pixels sat there); the head starts at zero, so the first poses are exactly
+the identity whatever the factor; and the frames enter in [-1, 1] (SfMLearner's input
+range), not [0, 1].
 
 Direction convention. Frames ``0, 1, 2 = t-1, t, t+1``. The network predicts, for each
 adjacent pair ``(k, k+1)``, the pose vector (``sdjax.geometry.pose_vec_to_mat``) of
@@ -25,12 +35,25 @@ KERNELS = (7, 5, 3, 3, 3, 3, 3)
 
 
 class PoseNet(nnx.Module):
-    """``PoseNet(width)(frames)``: ``[B, H, W, 9]`` -> ``[B, 2, 6]`` pose vectors of
-    ``T_0_1`` and ``T_1_2``."""
+    """``PoseNet(width)(frames)``: ``[B, H, W, 9]`` frames in [0, 1] -> ``[B, 2, 6]`` pose
+    vectors of ``T_0_1`` and ``T_1_2``.
 
-    def __init__(self, width: float = 1.0, *, frames: int = 3, rngs: nnx.Rngs):
+    Args:
+      width: channel multiplier.
+      frames: frames stacked along the channels.
+      translation_scale, rotation_scale: output factors (SfMLearner: 0.01 both).
+      zero_init: start the head at zero (SfMLearner: random).
+      centred_inputs: feed ``2 x - 1`` (SfMLearner's [-1, 1]) instead of ``x``.
+    """
+
+    def __init__(self, width: float = 1.0, *, frames: int = 3, translation_scale: float = 1.0,
+                 rotation_scale: float = 0.01, zero_init: bool = True, centred_inputs: bool = True,
+                 rngs: nnx.Rngs):
         if width <= 0:
             raise ValueError(f"PoseNet: argument `width` must be positive, got {width}")
+        if not (translation_scale > 0 and rotation_scale > 0):
+            raise ValueError(f"PoseNet: the output factors must be positive, got translation_scale="
+                             f"{translation_scale}, rotation_scale={rotation_scale}")
         layers, prev = [], 3 * frames
         for c, k in zip(WIDTHS, KERNELS):
             c = max(1, int(round(c * width)))
@@ -39,14 +62,18 @@ class PoseNet(nnx.Module):
             prev = c
         self.layers = nnx.List(layers)
         self.pairs = frames - 1
-        self.head = nnx.Conv(prev, 6 * self.pairs, (1, 1), rngs=rngs)
+        self.head = nnx.Conv(prev, 6 * self.pairs, (1, 1), rngs=rngs,
+                             **({"kernel_init": nnx.initializers.zeros_init()} if zero_init else {}))
+        self.translation_scale, self.rotation_scale = float(translation_scale), float(rotation_scale)
+        self.centred_inputs = centred_inputs
 
     def __call__(self, frames):
-        x = frames
+        x = 2.0 * frames - 1.0 if self.centred_inputs else frames
         for layer in self.layers:
             x = jax.nn.relu(layer(x))
         pose = jnp.mean(self.head(x), axis=(1, 2))
-        return 0.01 * pose.reshape(-1, self.pairs, 6)
+        scale = jnp.asarray([self.translation_scale] * 3 + [self.rotation_scale] * 3, pose.dtype)
+        return pose.reshape(-1, self.pairs, 6) * scale
 
 
 def poses_to_T_src_tgt(pose):

@@ -49,7 +49,8 @@ def predict_depth(model: Model, params, images, semantics):
 
 def _check_resumable(saved: dict, config: TrainConfig, where: Path) -> None:
     old = from_dict(saved)
-    for name in ("depth", "pose_width", "batch_size", "height", "width", "seed", "data", "loss"):
+    for name in ("depth", "pose_width", "pose_translation_scale", "pose_rotation_scale", "pose_zero_init",
+                 "pose_centred_inputs", "batch_size", "height", "width", "seed", "data", "loss"):
         if getattr(old, name) != getattr(config, name):
             raise ValueError(
                 f"{where}: holds a run with a different `{name}` ({getattr(old, name)!r}); this config has "

@@ -59,7 +59,9 @@ def create(config: TrainConfig) -> tuple[Model, TrainState]:
     """Initialises both networks (seeded by ``config.seed``) and the optimizer."""
     rngs = nnx.Rngs(config.seed)
     depth = DepthNet(config.depth, rngs=rngs)
-    pose = PoseNet(config.pose_width, rngs=rngs)
+    pose = PoseNet(config.pose_width, translation_scale=config.pose_translation_scale,
+                   rotation_scale=config.pose_rotation_scale, zero_init=config.pose_zero_init,
+                   centred_inputs=config.pose_centred_inputs, rngs=rngs)
     depth_graph, depth_params = nnx.split(depth, nnx.Param)
     pose_graph, pose_params = nnx.split(pose, nnx.Param)
     params = {"depth": depth_params, "pose": pose_params}

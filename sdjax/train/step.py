@@ -15,6 +15,7 @@ import numpy as np
 import optax
 from jax.sharding import NamedSharding, PartitionSpec
 
+from sdjax import geometry as G
 from sdjax import losses
 from sdjax.models import poses_to_T_src_tgt
 from sdjax.train.state import Model, TrainState
@@ -49,25 +50,52 @@ def forward(model: Model, params, batch):
     return depths, T_src_tgt
 
 
-def _loss(params, model: Model, batch, key):
+def diagnostics(depth, T_src_tgt, depth_range: tuple[float, float]) -> dict:
+    """What shows a run going wrong early, computed on the device with the step.
+
+    ``depth_floor`` / ``depth_ceiling``: the fraction of target pixels within 2 % of the
+    nearest / farthest depth the network can output (a scale trapped at the floor shows
+    here first). ``pose_axis_angle``: the mean angle in degrees between the predicted
+    translation to the next frame and the camera's optical axis (a forward-driving
+    camera moves along it; a pose net in the sideways basin shows ~90).
+    ``pose_sideways``: the mean signed angle of that translation towards +x, degrees.
+
+    Args:
+      depth: ``[B, H, W]`` predicted target depth (finest scale).
+      T_src_tgt: ``[B, 2, 4, 4]`` predicted target-to-source transforms.
+      depth_range: ``(nearest, farthest)`` of the disparity mapping.
+    """
+    lo, hi = depth_range
+    t = G.se3_inverse(T_src_tgt[:, 1])[:, :3, 3]  # T_tgt_next: the motion to the next frame
+    norm = jnp.linalg.norm(t, axis=-1) + 1e-12
+    return {
+        "depth_floor": jnp.mean((depth <= lo * 1.02).astype(jnp.float32)),
+        "depth_ceiling": jnp.mean((depth >= hi / 1.02).astype(jnp.float32)),
+        "pose_axis_angle": jnp.mean(jnp.degrees(jnp.arccos(jnp.clip(jnp.abs(t[:, 2]) / norm, 0.0, 1.0)))),
+        "pose_sideways": jnp.mean(jnp.degrees(jnp.arctan2(t[:, 0], jnp.abs(t[:, 2])))),
+    }
+
+
+def _loss(params, model: Model, batch, key, step=None):
     depths, T = forward(model, params, batch)
     B = batch["images"].shape[0]
     keys = jax.random.split(key, B)
     objective = functools.partial(losses.objective, config=model.config.loss)
-    total, terms, _ = jax.vmap(lambda im, d, T_, s, K, k: objective(im, d, T_, s, K, key=k))(
+    total, terms, _ = jax.vmap(lambda im, d, T_, s, K, k: objective(im, d, T_, s, K, key=k, step=step))(
         batch["images"], depths, T, batch["semantics"], batch["K"], keys
     )
     d0 = depths[0][:, 1]
     aux = {name: jnp.mean(v) for name, v in terms.items()}
     aux.update(depth_mean=jnp.mean(d0), depth_min=jnp.min(d0), depth_max=jnp.max(d0),
-               pose_translation=jnp.mean(jnp.linalg.norm(T[..., :3, 3], axis=-1)))
+               pose_translation=jnp.mean(jnp.linalg.norm(T[..., :3, 3], axis=-1)),
+               **diagnostics(d0, T, model.config.depth.depth_range()))
     return jnp.mean(total), aux
 
 
 def train_step(model: Model, state: TrainState, batch) -> tuple[TrainState, dict]:
     """One Adam step on the paper's objective. Pure; jit it with ``make_train_step``."""
     key = jax.random.fold_in(jax.random.wrap_key_data(state.key), state.step)
-    (loss, aux), grads = jax.value_and_grad(_loss, has_aux=True)(state.params, model, batch, key)
+    (loss, aux), grads = jax.value_and_grad(_loss, has_aux=True)(state.params, model, batch, key, state.step)
     updates, opt_state = model.optimizer.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics = {"loss": loss, "grad_norm": optax.tree.norm(grads), **aux}

@@ -103,8 +103,15 @@ def test_mask_b_excludes_a_moving_objects_pixels_from_the_min():
     assert (both & car).sum() > 20, "the moving car must produce pixels mismatched in both sources"
     value, maps = L.image_loss(s.images[1], warped, s.images[[0, 2]], M, key=jax.random.key(1))
     loss, sel = np.asarray(maps["loss"]), np.asarray(maps["selected_source"])
-    # Mismatched in both sources: excluded (mre > b > any identity error, so mu = 0).
-    np.testing.assert_array_equal(loss[both], 0.0)
+    # Mismatched in both sources: excluded (mre > b > any identity error, so mu = 0); the
+    # pixel costs its identity error (Monodepth2's fill), a constant of the prediction.
+    np.testing.assert_array_equal(np.asarray(maps["automask"])[both], 0.0)
+    np.testing.assert_allclose(loss[both], np.asarray(maps["re_identity"]).min(0)[both], rtol=1e-6)
+    g = jax.grad(lambda wp: jnp.sum(L.image_loss(s.images[1], wp, s.images[[0, 2]], M, key=jax.random.key(1))[1]["loss"]
+                                    * jnp.asarray(both)))(jnp.asarray(warped))
+    np.testing.assert_array_equal(g, 0.0)
+    _, zero = L.image_loss(s.images[1], warped, s.images[[0, 2]], M, key=jax.random.key(1), automask_fill="zero")
+    np.testing.assert_array_equal(np.asarray(zero["loss"])[both], 0.0)  # the paper's bracket as written
     # Mismatched in one: the min takes the other source.
     np.testing.assert_array_equal(sel[one], np.argmin(M, axis=0)[one])
     # Without the mask the car's pixels do contribute.

@@ -9,12 +9,12 @@ from sdjax import losses as L
 from tests.losses import scenes
 
 
-def _l3d(scene, depths, T, mismatch=None):
+def _l3d(scene, depths, T, mismatch=None, error="relative"):
     uv = np.stack([np.asarray(G.reproject(depths[1], T[i], scene.K)[0]) for i in range(2)])
     if mismatch is None:
         mismatch = np.zeros((2,) + depths.shape[1:], np.float32)
     return L.point_loss(G.backproject(depths[1], scene.K), depths[[0, 2]], uv,
-                        np.asarray(G.se3_inverse(T)), mismatch, scene.K)
+                        np.asarray(G.se3_inverse(T)), mismatch, scene.K, error=error)
 
 
 def test_point_error_vanishes_for_exact_depth_on_a_plane():
@@ -33,13 +33,34 @@ def test_point_error_vanishes_for_exact_depth_on_a_plane():
     assert np.all(pe_bad[inside] >= 1.0 - 1e-9)
 
 
-def test_l3d_is_near_zero_at_truth_and_grows_with_errors():
+@pytest.mark.parametrize("error,factor", [("relative", 3), ("metric", 5)])
+def test_l3d_is_near_zero_at_truth_and_grows_with_errors(error, factor):
     s = scenes.static_scene()
     T = scenes.poses(s)
-    value, maps = _l3d(s, s.depths, T)
+    value, maps = _l3d(s, s.depths, T, error=error)
     assert float(np.median(maps["pe"])) < 1e-4
     for depths, poses in [(s.depths * 0.5, T), (s.depths * 1.5, T), (s.depths, scenes.perturb(T, [0.3, 0, 0, 0, 0.02, 0]))]:
-        assert float(_l3d(s, depths, poses)[0]) > 5 * float(value)
+        assert float(_l3d(s, depths, poses, error=error)[0]) > factor * float(value)
+
+
+def test_relative_point_error_is_the_metric_one_over_the_mean_depth():
+    s = scenes.static_scene()
+    T = scenes.perturb(scenes.poses(s), [0.3, 0, 0, 0, 0.02, 0])
+    uv, _, _ = G.reproject(s.depths[1], T[0], s.K)
+    args = (G.backproject(s.depths[1], s.K), s.depths[0], uv, np.asarray(G.se3_inverse(T[0])), s.K)
+    metric, relative = (np.asarray(L.point_error(*args, relative=r)) for r in (False, True))
+    ratio = metric / np.maximum(relative, 1e-12)
+    z = np.asarray(s.depths[1])
+    # The mean depth of the two points lies near the target's (the source point is close).
+    keep = relative > 1e-6
+    np.testing.assert_allclose(np.median(ratio[keep] / z[keep]), 1.0, rtol=0.05)
+    # Scale-free: the scene and the translation scaled together leave it unchanged.
+    T2 = np.asarray(T[0]).copy()
+    T2[:3, 3] *= 0.1
+    uv2, _, _ = G.reproject(0.1 * s.depths[1], T2, s.K)
+    scaled = L.point_error(G.backproject(0.1 * s.depths[1], s.K), 0.1 * s.depths[0], uv2, np.linalg.inv(T2), s.K,
+                           relative=True)
+    np.testing.assert_allclose(scaled, relative, rtol=1e-3, atol=1e-6)
 
 
 def test_l3d_masking_takes_the_other_source_or_drops_the_pixel():

@@ -9,6 +9,7 @@ import pytest
 
 from sdjax import geometry as G
 from sdjax import losses as L
+from sdjax import sampling
 from sdjax.data import semantics as sem
 from tests.losses import scenes
 
@@ -43,20 +44,23 @@ def test_surrogate_equals_exact_where_the_warp_lands_on_pixel_centres():
     np.testing.assert_allclose(value, maps["exact_value"], atol=1e-9)
 
 
-def _ss(scene, depth, T, exact):
-    cfg = L.ObjectiveConfig(terms=("ss",), exact_ss=exact)
+def _ss(scene, depth, T, exact, reduce="mean"):
+    cfg = L.ObjectiveConfig(terms=("ss",), exact_ss=exact, ss_reduce=reduce)
     total, terms, _ = L.objective(scene.images, depth, T, scene.semantics, scene.K, config=cfg)
     return terms["ss"]
 
 
-def test_exact_ss_is_near_zero_at_truth_and_grows_with_errors():
+@pytest.mark.parametrize("reduce,limit,factor", [("min", 5e-3, 3), ("mean", 0.08, 1.8)])
+def test_exact_ss_is_near_zero_at_truth_and_grows_with_errors(reduce, limit, factor):
     s = scenes.static_scene()
     T = scenes.poses(s)
-    f = jax.jit(functools.partial(_ss, s, exact=True))
+    f = jax.jit(functools.partial(_ss, s, exact=True, reduce=reduce))
     at_truth = float(f(s.depths, T))
-    assert at_truth < 5e-3  # a few pixels of the thinnest, farthest poles
-    assert float(f(s.depths * 0.5, T)) > 3 * at_truth
-    assert float(f(s.depths, scenes.perturb(T, [0.4, 0, 0, 0, 0.03, 0]))) > 3 * at_truth
+    # min: a few pixels of the thinnest, farthest poles; mean: also the pixels occluded in
+    # one source (this scene's flows are large: up to 40 px).
+    assert at_truth < limit
+    assert float(f(s.depths * 0.5, T)) > factor * at_truth
+    assert float(f(s.depths, scenes.perturb(T, [0.4, 0, 0, 0, 0.03, 0]))) > factor * at_truth
 
 
 @pytest.mark.parametrize("pose_error", [[0.2, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0.02, 0]], ids=["sideways", "yaw"])
@@ -152,3 +156,42 @@ def test_agreement_gives_the_same_loss_as_the_onehot_warp():
     assert 0 < float(by_onehot) < 1
     with pytest.raises(ValueError, match="exactly one"):
         L.semantic_loss(tgt, warped)
+
+
+def test_smoothed_label_distance_is_zero_for_matching_labels_and_one_inside_different_regions():
+    labels = np.zeros((12, 16), np.int32)
+    labels[:, 8:] = 3
+    grid = G.pixel_grid(12, 16, dtype=jnp.float32)
+    d = np.asarray(L.smoothed_label_distance(labels, labels, grid, num_classes=5))
+    np.testing.assert_allclose(d, 0.0, atol=1e-7)
+    other = np.full_like(labels, 1)
+    d = np.asarray(L.smoothed_label_distance(labels, other, grid, num_classes=5))
+    inside = np.ones(16, bool)
+    inside[7:9] = False  # the target's own boundary is smoothed too
+    np.testing.assert_allclose(d[:, inside], 1.0, atol=1e-6)
+    assert np.all((d > 0.5) & (d <= 1.0))
+    # A half-pixel shift across the boundary costs far less than the bilinear one-hot's 0.5.
+    shifted = np.asarray(L.smoothed_label_distance(labels, labels, grid + jnp.array([0.5, 0.0]), num_classes=5))
+    agree = np.asarray(sampling.bilinear_label_agreement(labels, grid + jnp.array([0.5, 0.0]), labels))
+    assert shifted.max() < 0.1 < (1 - agree).max()
+    g = jax.grad(lambda uv: jnp.sum(L.smoothed_label_distance(labels, labels, uv, num_classes=5)))(grid + 0.3)
+    assert np.all(np.isfinite(g)) and float(jnp.abs(g).max()) > 0
+
+
+@pytest.mark.parametrize("reduce", ["mean", "min"])
+def test_semantic_loss_leaves_out_samples_outside_the_source(reduce):
+    tgt = np.zeros((4, 5), np.int32)
+    warped = np.zeros((2, 4, 5), np.int32)
+    warped[1] = 2  # source 1 disagrees everywhere ...
+    valid = np.ones((2, 4, 5), bool)
+    valid[1, :2] = False  # ... but its top half is out of view
+    valid[:, 3] = False  # the last row has no valid source at all
+    dist = (warped != tgt).astype(np.float32)
+    value, maps = L.semantic_loss(tgt, warped, distance=dist, valid=valid, reduce=reduce)
+    per_pixel = np.asarray(maps["loss"])
+    np.testing.assert_array_equal(per_pixel[:2], 0.0)
+    np.testing.assert_array_equal(per_pixel[2], 0.5 if reduce == "mean" else 0.0)
+    np.testing.assert_array_equal(per_pixel[3], 0.0)
+    np.testing.assert_allclose(value, per_pixel[:3].sum() / 15)  # 15 counted pixels
+    with pytest.raises(ValueError, match="reduce"):
+        L.semantic_loss(tgt, warped, distance=dist, reduce="max")

@@ -91,3 +91,31 @@ def test_bad_inputs_and_config():
         DepthNetConfig(first_kernels=(7, 7, 5))
     with pytest.raises(ValueError, match="disp_mapping"):
         DepthNetConfig(disp_mapping="linear")
+
+
+@pytest.mark.parametrize("mapping", ["sfmlearner", "monodepth2"])
+def test_the_untrained_network_predicts_its_init_depth(mapping):
+    x = jnp.asarray(np.random.default_rng(0).uniform(size=(1, 40, 64, 3)), jnp.float32)
+    for init, tol in ((10.0, 0.25), (3.0, 0.25)):
+        net = DepthNet(DepthNetConfig(width=0.125, disp_mapping=mapping, semantic_encoder=False, init_depth=init),
+                       rngs=nnx.Rngs(0))
+        for d in net(x):
+            np.testing.assert_allclose(np.median(1.0 / np.asarray(d)), init, rtol=tol)
+    zero = DepthNet(DepthNetConfig(width=0.125, disp_mapping=mapping, semantic_encoder=False, init_depth=0.0),
+                    rngs=nnx.Rngs(0))
+    assert float(np.median(1.0 / np.asarray(zero(x)[0]))) < 0.5  # SfMLearner's start: about 0.2 m
+    with pytest.raises(ValueError, match="init_depth"):
+        DepthNetConfig(init_depth=1000.0)
+
+
+def test_pose_head_starts_at_the_identity_and_scales_translation_and_rotation_apart():
+    x = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 64, 96, 9)), jnp.float32)
+    np.testing.assert_array_equal(PoseNet(0.25, rngs=nnx.Rngs(0))(x), 0.0)
+    random_head = PoseNet(0.25, zero_init=False, translation_scale=1.0, rotation_scale=0.01, rngs=nnx.Rngs(0))
+    sfm = PoseNet(0.25, zero_init=False, translation_scale=0.01, rotation_scale=0.01, rngs=nnx.Rngs(0))
+    a, b = np.asarray(random_head(x)), np.asarray(sfm(x))
+    assert np.abs(a).max() > 0
+    np.testing.assert_allclose(a[..., :3], 100 * b[..., :3], rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(a[..., 3:], b[..., 3:], rtol=1e-6)
+    with pytest.raises(ValueError, match="output factors"):
+        PoseNet(0.25, translation_scale=0.0, rngs=nnx.Rngs(0))

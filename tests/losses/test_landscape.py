@@ -1,0 +1,199 @@
+"""Loss landscapes at the true geometry: every term is lowest at the truth.
+
+A loss is right only if its minimum is the truth. On snippets of the synthetic world
+with KITTI-like small flows (64 x 208, 1 m per frame, median flow 4 px; static streets,
+label noise 0.5 as in training), with ground-truth depth and pose, each term is evaluated
+along a depth-scale sweep (0.05x ... 20x and "everything at 100 m") and along each of the
+six pose axes (the same velocity error on both adjacent pairs, at sizes a pose net really
+errs by), averaged over four snippets. The analytic scene of the other loss tests has
+large flows and missed what these find (the paper's minimum over sources in ``L_ss``, the
+auto-mask's zero fill, ``L_3D`` in metres).
+
+Where a term does not constrain a direction, the test says so and checks the invariance
+instead; the term's docstring says why.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sdjax import geometry as G
+from sdjax import losses as L
+from sdjax.data.synthetic.dataset import SyntheticDrive
+
+H, W = 64, 208
+SCALES = (0.05, 0.2, 0.5, 0.8, 1.25, 2.0, 5.0, 20.0)
+AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+LARGE = {"t": 0.2, "r": 0.01}  # metres per frame (20 % of the speed), radians per frame
+SMALL = {"t": 0.05, "r": 0.003}
+
+
+@functools.lru_cache(maxsize=None)
+def snippets(noise=0.5):
+    """Four static snippets of two drives, depth with the sky at 100 m (the network's
+    ceiling), float32."""
+    world = dict(semantic_noise=noise, cars_ahead=0, cars_oncoming=0)
+    a, b = SyntheticDrive(300_000, 8, H, W, **world), SyntheticDrive(300_001, 8, H, W, **world)
+    snips = [a[1], a[3], a[5], b[2]]
+    stack = lambda k: np.stack([s[k] for s in snips])  # noqa: E731
+    depth = np.where(stack("sky"), 100.0, np.clip(stack("depth"), 0.1, 100.0))
+    return {"images": stack("images").astype(np.float32), "depths": depth.astype(np.float32),
+            "semantics": stack("semantics").astype(np.int32), "T": stack("T_src_tgt").astype(np.float32),
+            "K": stack("K").astype(np.float32)}
+
+
+def velocity_error(T_src_tgt, delta):
+    """The same pose error ``exp(delta)`` on both adjacent pairs: ``T_0_1 E`` and
+    ``T_1_2 E`` (what a pose net that misjudges the motion predicts); ``[..., 2, 4, 4]``."""
+    E = G.pose_vec_to_mat(jnp.asarray(delta, jnp.float32))
+    T_0_1, T_1_2 = T_src_tgt[..., 0, :, :], G.se3_inverse(T_src_tgt[..., 1, :, :])
+    return jnp.stack([T_0_1 @ E, G.se3_inverse(T_1_2 @ E)], axis=-3)
+
+
+def candidates(s):
+    """``name -> (depths [4, 3, H, W], T [4, 2, 4, 4])``: the truth and its perturbations."""
+    D, T = jnp.asarray(s["depths"]), jnp.asarray(s["T"])
+    out = {"truth": (D, T)}
+    for k in SCALES:
+        out[f"depth x{k}"] = (D * k, T)
+    out["everything far"] = (jnp.full_like(D, 100.0), T)
+    out["identity warp"] = (D, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), T.shape))
+    for size_name, sizes in (("large", LARGE), ("small", SMALL)):
+        for i, axis in enumerate(AXES):
+            for sign in (-1, 1):
+                delta = np.zeros(6, np.float32)
+                delta[i] = sign * sizes[axis[0]]
+                out[f"{axis} {'+' if sign > 0 else '-'}{size_name}"] = (D, velocity_error(T, delta))
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def landscape(config=L.ObjectiveConfig(), noise=0.5):
+    """``name -> {term: mean over the four snippets}`` for every candidate."""
+    s = snippets(noise)
+    cands = candidates(s)
+    names = list(cands)
+    D = jnp.stack([cands[n][0] for n in names])
+    T = jnp.stack([cands[n][1] for n in names])
+
+    def one(d, t):
+        f = lambda im, dd, tt, sem, K: L.objective(im, dd, tt, sem, K, key=None, config=config)[1]  # noqa: E731
+        return jax.tree.map(jnp.mean, jax.vmap(f)(s["images"], d, t, s["semantics"], s["K"]))
+
+    values = jax.jit(lambda D, T: jax.lax.map(lambda a: one(*a), (D, T)))(D, T)
+    values = jax.device_get(values)
+    return {n: {k: float(v[i]) for k, v in values.items()} for i, n in enumerate(names)}
+
+
+def _above_truth(values, term, names):
+    """The candidates among ``names`` whose ``term`` is not above the truth's."""
+    truth = values["truth"][term]
+    return {n: values[n][term] for n in names if not values[n][term] > truth}
+
+
+def _names(*, depth=True, far=True, large=True, small=True, skip=()):
+    names = []
+    if depth:
+        names += [f"depth x{k}" for k in SCALES]
+    if far:
+        names.append("everything far")
+    for size, on in (("large", large), ("small", small)):
+        if on:
+            names += [f"{a} {sgn}{size}" for a in AXES for sgn in "+-" if a not in skip]
+    return names
+
+
+@pytest.mark.parametrize("term", ["img", "total"])
+def test_photometric_and_total_are_lowest_at_the_truth_everywhere(term):
+    values = landscape()
+    assert _above_truth(values, term, _names()) == {}
+
+
+def test_semantic_reconstruction_is_lowest_at_the_truth():
+    values = landscape()
+    # The trainable surrogate: every depth scale, everything far, every axis at the large
+    # size, and every axis but the forward one at the small size. Forward-speed errors of
+    # 5 % barely move label boundaries and are within the label noise (semantic_loss).
+    assert _above_truth(values, "ss", _names(small=False)) == {}
+    assert _above_truth(values, "ss", _names(depth=False, far=False, large=False, skip=("tz",))) == {}
+    tz = [values[f"tz {s}small"]["ss"] for s in "+-"]
+    assert min(tz) > 0.99 * values["truth"]["ss"]
+    # The exact bracket (reported, not trained), mean over sources: the large errors.
+    assert _above_truth(values, "ss_exact", _names(small=False)) == {}
+
+
+def test_point_loss_is_lowest_at_the_truth_everywhere():
+    assert _above_truth(landscape(), "3d", _names()) == {}
+
+
+def test_point_loss_does_not_reward_shrinking_the_scene():
+    s = snippets()
+    D, T = jnp.asarray(s["depths"]), jnp.asarray(s["T"])
+    for error in ("relative", "metric"):
+        cfg = L.ObjectiveConfig(terms=("3d",), point_error=error)
+        value = lambda k: float(jnp.mean(jax.vmap(  # noqa: E731
+            lambda im, d, t, sem, K: L.objective(im, d, t, sem, K, config=cfg)[1]["3d"])(
+            s["images"], D * k, T.at[..., :3, 3].multiply(k), s["semantics"], s["K"])))
+        small, truth = value(0.05), value(1.0)
+        if error == "relative":
+            np.testing.assert_allclose(small, truth, rtol=1e-4)
+        else:  # the paper's metric pe: a 20x smaller scene scores 20x lower
+            assert small < 0.1 * truth
+
+
+def test_road_and_smoothness_do_not_depend_on_scale_or_pose():
+    values = landscape()
+    for term in ("road", "smooth"):
+        truth = values["truth"][term]
+        for n in _names(far=False):
+            np.testing.assert_allclose(values[n][term], truth, rtol=1e-4, atol=1e-7, err_msg=f"{term} at {n}")
+    # Both are regularisers: a constant depth map satisfies them at least as well.
+    assert values["everything far"]["smooth"] <= values["truth"]["smooth"]
+    assert values["truth"]["road_exact"] == 0.0
+
+
+def test_the_papers_minimum_over_sources_in_l_ss_is_not_lowest_at_the_truth():
+    # Why sdjax reduces L_ss over the sources by a mean: with the paper's minimum (and the
+    # bilinear surrogate with border samples counted) some wrong geometry scores lower.
+    paper = L.ObjectiveConfig(ss_reduce="min", ss_surrogate="bilinear", ss_valid_only=False)
+    values = landscape(paper)
+    assert _above_truth(values, "ss", _names()) != {}
+    assert _above_truth(values, "ss_exact", _names()) != {}
+
+
+def test_the_auto_mask_zero_fill_prefers_sideways_motion_at_an_init_like_depth():
+    # At a constant depth (a network's start) and the true speed, compare the true forward
+    # translation with the same translation turned sideways. With the paper's zero fill a
+    # masked pixel costs nothing, and the sideways warp, which explains fewer pixels,
+    # scores lower; Monodepth2's identity fill prefers the truth.
+    s = snippets()
+    D = jnp.full_like(jnp.asarray(s["depths"]), 10.0)
+    T_fwd = jnp.asarray(s["T"])
+    t = T_fwd[..., :3, 3]
+    side = jnp.stack([t[..., 2], t[..., 1], -t[..., 0]], axis=-1)  # turned 90 degrees about y
+    T_side = T_fwd.at[..., :3, 3].set(side)
+
+    def img(fill, T):
+        cfg = L.ObjectiveConfig(terms=("img",), automask_fill=fill)
+        return float(jnp.mean(jax.vmap(lambda im, d, tt, sem, K: L.objective(im, d, tt, sem, K, config=cfg)[1]["img"])(
+            s["images"], D, T, s["semantics"], s["K"])))
+
+    assert img("identity", T_fwd) < img("identity", T_side)
+    assert img("zero", T_side) < img("zero", T_fwd)
+
+
+def test_the_smoothed_surrogate_does_not_charge_label_boundaries_at_sub_pixel_warps():
+    # Exact labels. Bilinear one-hot interpolation equals the bracket where the warp lands
+    # on pixel centres (the identity warp) but charges every boundary pixel at the truth's
+    # fractional warp; the smoothed labels separate the truth from the identity warp more
+    # sharply.
+    smoothed = landscape(L.ObjectiveConfig(), noise=0.0)
+    bilinear = landscape(L.ObjectiveConfig(ss_surrogate="bilinear"), noise=0.0)
+    identity, truth = bilinear["identity warp"], bilinear["truth"]
+    np.testing.assert_allclose(identity["ss"], identity["ss_exact"], rtol=1e-5)
+    assert truth["ss"] > 1.1 * truth["ss_exact"]
+    ratio = lambda v: v["truth"]["ss"] / v["identity warp"]["ss"]  # noqa: E731
+    assert ratio(smoothed) < 0.7 * ratio(bilinear)
