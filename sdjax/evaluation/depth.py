@@ -134,6 +134,30 @@ def evaluate_depth(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth
     return out
 
 
+def range_statistics(pred_depths, gt_depths, depth_range: tuple[float, float], *, min_depth: float = 1e-3,
+                     max_depth: float = 80.0) -> dict[str, float]:
+    """Whether the predicted depth uses its range: on pixels with valid ground truth, the
+    fraction of raw predictions within 2 % of the network's nearest (``at_floor``) and
+    farthest (``at_ceiling``) depth, and the spread ``p95 / p5`` of the predictions
+    (``range_p95_p5``) against the ground truth's (``gt_range_p95_p5``; scale-free).
+
+    A scale trapped at the floor, or a region pushed to the ceiling, shows here even when
+    median scaling hides it from the error metrics.
+    """
+    lo, hi = depth_range
+    preds, gts = [], []
+    for pred, gt in zip(pred_depths, gt_depths):
+        gt = np.asarray(gt, np.float64)
+        pred = resize_to(np.asarray(pred, np.float64), gt.shape)
+        m = (gt > min_depth) & (gt < max_depth)
+        preds.append(pred[m])
+        gts.append(gt[m])
+    pred, gt = np.concatenate(preds), np.concatenate(gts)
+    spread = lambda x: float(np.percentile(x, 95) / np.percentile(x, 5))  # noqa: E731
+    return {"at_floor": float(np.mean(pred <= lo * 1.02)), "at_ceiling": float(np.mean(pred >= hi / 1.02)),
+            "range_p95_p5": spread(pred), "gt_range_p95_p5": spread(gt)}
+
+
 def format_table(results: dict[str, dict], *, title: str = "") -> str:
     """A markdown table like the paper's Table 1: one row per named result."""
     lines = [f"**{title}**", ""] if title else []

@@ -22,20 +22,41 @@ from sdjax.evaluation import pose as P
 
 
 def _loss_curve(metrics_path: Path, out: Path) -> Path:
+    """The training diagnostics of ``metrics.jsonl``: the weighted loss terms, the pose
+    net's translation direction (``pose_axis_angle``, ~0 for a forward-driving camera,
+    ~90 in the sideways basin) and the depth-range and auto-mask fractions."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
-    steps = [r["step"] for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 3), dpi=110)
-    ax.plot(steps, [r["loss"] for r in rows], label="total")
-    ax.plot(steps, [r["img"] for r in rows if "img" in r], label="L_img")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
-    ax.grid(alpha=0.3)
-    ax.legend()
+    steps = np.array([r["step"] for r in rows])
+    series = lambda k: np.array([r.get(k, np.nan) for r in rows], float)  # noqa: E731
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3), dpi=110)
+    ax = axes[0]
+    ax.plot(steps, series("loss"), label="total", color="k")
+    for term in ("img", "ss", "3d", "road", "smooth"):
+        if any(term in r for r in rows):
+            ax.plot(steps, series(term), label=f"L_{term}", lw=1)
+    ax.set_yscale("log")
+    ax.set_title("loss terms (unweighted)")
+    ax = axes[1]
+    ax.plot(steps, series("pose_axis_angle"), label="|angle to optical axis|")
+    ax.plot(steps, series("pose_sideways"), label="sideways angle (signed)")
+    ax.axhline(0, color="grey", lw=0.5)
+    ax.set_title("predicted translation direction (deg)")
+    ax = axes[2]
+    for key, label in (("depth_floor", "pixels at depth floor"), ("depth_ceiling", "pixels at depth ceiling"),
+                       ("automask", "auto-mask kept")):
+        ax.plot(steps, series(key), label=label)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title("fractions")
+    for ax in axes:
+        ax.set_xlabel("step")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
     fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return out
@@ -103,6 +124,11 @@ def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth
         f"The model's abs_rel is **{100 * abs(gain):.0f}% {'lower' if gain > 0 else 'higher (worse)'}** than the "
         f"constant baseline's ({depth['abs_rel']:.3f} vs {constant['abs_rel']:.3f}).", "",
     ]
+    if "range" in depth:
+        r = depth["range"]
+        lines += [f"Depth range (raw predictions on valid pixels): {100 * r['at_floor']:.2f} % at the network's "
+                  f"depth floor, {100 * r['at_ceiling']:.2f} % at its ceiling; spread p95/p5 {r['range_p95_p5']:.2f} "
+                  f"(ground truth {r['gt_range_p95_p5']:.2f}).", ""]
     if "dynamic" in depth:
         lines += ["On moving-object pixels only:", "",
                   D.format_table({"sdjax": depth["dynamic"], "constant depth (baseline)": constant["dynamic"]}), ""]
@@ -116,7 +142,10 @@ def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth
               "chained trajectory after a Sim(3) alignment.", "",
               P.format_table({"sdjax": seq, "Mean Odom. (baseline)": mean_odom}), "",
               f"![trajectory]({rel(seq['figure'])})", "",
-              "## Training", "", f"![loss]({rel(curve)})", "",
+              "## Training", "", f"![training diagnostics]({rel(curve)})", "",
+              "Left: the loss terms; middle: the pose net's translation direction; right: the fraction of pixels "
+              "at the depth network's floor and ceiling and the auto-mask's kept fraction (all in `metrics.jsonl` "
+              "and TensorBoard).", "",
               "Reproduce: `sdjax demo --workdir DIR` (the same config: `sdjax train --config synthetic_small`, then "
               "`sdjax eval depth` and `sdjax eval pose` with `--checkpoint DIR`).", ""]
     return "\n".join(lines)

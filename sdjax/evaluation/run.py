@@ -133,6 +133,8 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
         source |= {"checkpoint": str(checkpoint), "step": step}
     results = D.evaluate_depth(preds, gts, crop=crop, scaling=scaling, semantics=semantics_exact, dynamic=dynamic)
     results |= {"scaling": scaling, "crop": crop, **source}
+    if pred_disps is None:
+        results["range"] = D.range_statistics(preds, gts, config.depth.depth_range())
     if figure and images_for_figure is not None:
         picks = np.linspace(0, len(gts) - 1, min(4, len(gts))).astype(int)
         rows = []

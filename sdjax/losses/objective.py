@@ -66,7 +66,7 @@ class ObjectiveConfig:
     # keeps whichever of warped and identity is lower), and most by a sideways one, whose
     # uniform flow helps half the pixels at once; without the mask the true forward motion
     # wins. A short warm-up lets the pose find the true direction first.
-    automask_warmup: int = 0
+    automask_warmup: int = 50
     # L_ss over the two sources: "mean" (sdjax's default: minimum at the true geometry) or
     # "min" (the paper's Eq. 6; not minimised at the truth, see semantic_loss).
     ss_reduce: str = "mean"

@@ -103,6 +103,11 @@ def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=No
     averages the sources and has its minimum at the truth along depth scale and every
     pose axis (``tests/losses/test_landscape.py``); ``reduce="min"`` is the paper's form.
 
+    What it does not constrain: the forward speed, to within label noise. A 5 % error in
+    the forward translation moves label boundaries (which expand slowly from the focus
+    of expansion) by less than the noise moves them, and scores within 1 % of the truth;
+    the photometric term constrains it.
+
     Surrogates (for training), one of three per-source disagreement maps in [0, 1]:
 
     * ``distance``: ``smoothed_label_distance`` (sdjax's default, unbiased at label

@@ -99,3 +99,17 @@ def test_bad_inputs():
         evaluate_depth([np.ones((2, 2))], [np.zeros((2, 2))])
     with pytest.raises(ValueError, match=r"scaling must be one of"):
         evaluate_depth([np.ones((2, 2))], [np.ones((2, 2))], scaling="mean")
+
+
+def test_range_statistics_count_the_floor_and_ceiling_and_compare_spreads():
+    from sdjax.evaluation.depth import range_statistics
+
+    rng = np.random.default_rng(0)
+    gt = [rng.uniform(3, 60, (10, 20)) for _ in range(2)]
+    r = range_statistics([2 * g for g in gt], gt, (0.1, 100.0))
+    assert r["at_floor"] == 0.0 and r["at_ceiling"] > 0  # 2x of up to 60 m passes the 100 m ceiling
+    np.testing.assert_allclose(r["range_p95_p5"], r["gt_range_p95_p5"], rtol=1e-9)
+    pred = [np.full_like(g, 0.1) for g in gt]
+    pred[1][:5] = 50.0
+    r = range_statistics(pred, gt, (0.1, 100.0))
+    assert r["at_floor"] == 0.75 and r["at_ceiling"] == 0.0

@@ -130,3 +130,19 @@ def test_trajectory_files(tmp_path):
         half = np.linalg.norm(axis_angle) / 2
         np.testing.assert_allclose([qx, qy, qz], np.sin(half) * axis_angle / max(2 * half, 1e-12), atol=1e-6)
         assert qw == pytest.approx(np.cos(half), abs=1e-6)
+
+
+def test_translation_angles_are_scale_free_and_see_a_sideways_motion():
+    from sdjax.evaluation.pose import translation_angles
+
+    gt = np.stack([_translation([0.0, 0.0, 1.0]), _translation([0.1, 0.0, 1.0])])
+    np.testing.assert_allclose(translation_angles(gt, gt), 0.0, atol=1e-6)
+    scaled = gt.copy()
+    scaled[:, :3, 3] *= 0.01
+    np.testing.assert_allclose(translation_angles(gt, scaled), 0.0, atol=1e-5)
+    side = np.stack([_translation([1.0, 0.0, 0.0])] * 2)
+    np.testing.assert_allclose(translation_angles(gt, side), [90.0, np.degrees(np.arctan2(1.0, 0.1))], atol=1e-6)
+    assert np.isnan(translation_angles(np.stack([np.eye(4)]), side[:1]))[0]
+    T_w_c = chain(gt[[0, 0, 0]])
+    r = evaluate_pose(T_w_c, side[[0, 0]])
+    assert r["t_angle_mean"] == pytest.approx(90.0)

@@ -32,11 +32,34 @@ def test_one_step_runs_changes_params_and_reports_finite_metrics():
     state, metrics = step(*shard(state, source.batch(0, TINY.batch_size)))
     values = check_finite(metrics, 1)
     assert int(state.step) == 1
-    for name in ("loss", "img", "ss", "ss_exact", "3d", "road", "road_exact", "smooth", "grad_norm", "depth_mean"):
+    for name in ("loss", "img", "ss", "ss_exact", "3d", "road", "road_exact", "smooth", "grad_norm", "depth_mean",
+                 "depth_floor", "depth_ceiling", "pose_axis_angle", "pose_sideways", "automask"):
         assert np.isfinite(values[name]), name
     assert values["grad_norm"] > 0
+    # The pose head starts at zero: step 1 moves it and the depth net; step 2 the pose trunk too.
+    changed = jax.tree.map(lambda a, b: not np.array_equal(a, np.asarray(b)), before, state.params)
+    assert all(jax.tree.leaves(changed["depth"])) and all(jax.tree.leaves(changed["pose"]["head"]))
+    state, _ = step(*shard(state, source.batch(1, TINY.batch_size)))
     changed = jax.tree.map(lambda a, b: not np.array_equal(a, np.asarray(b)), before, state.params)
     assert all(jax.tree.leaves(changed))
+
+
+def test_diagnostics_see_the_floor_and_the_sideways_basin():
+    from sdjax.train.step import diagnostics
+
+    depth = np.full((2, 4, 5), 10.0, np.float32)
+    depth[0, 0] = 0.1  # one row of one image at the floor
+    forward = np.tile(np.eye(4, dtype=np.float32), (2, 2, 1, 1))
+    forward[:, 1, 2, 3] = -1.0  # T_tgt_next = inverse: the camera moves 1 m along +z
+    d = jax.device_get(diagnostics(depth, forward, (0.0999, 100.0)))
+    np.testing.assert_allclose(d["depth_floor"], 5 / 40)
+    assert float(d["depth_ceiling"]) == 0.0
+    np.testing.assert_allclose(d["pose_axis_angle"], 0.0, atol=1e-3)
+    sideways = forward.copy()
+    sideways[:, 1, :3, 3] = [-1.0, 0.0, 0.0]
+    d = jax.device_get(diagnostics(depth, sideways, (0.0999, 100.0)))
+    np.testing.assert_allclose(d["pose_axis_angle"], 90.0, atol=1e-3)
+    np.testing.assert_allclose(d["pose_sideways"], 90.0, atol=1e-3)
 
 
 def test_nan_guard_fires_on_a_poisoned_batch():
