@@ -67,6 +67,12 @@ class ObjectiveConfig:
     # uniform flow helps half the pixels at once; without the mask the true forward motion
     # wins. A short warm-up lets the pose find the true direction first.
     automask_warmup: int = 50
+    # Which terms the auto-mask gates: "all" (sdjax's default: also L_ss, where a masked
+    # pixel costs its un-warped value, and L_3D, where it drops out) or "img" (the paper:
+    # L_img only). Objects moving with the camera look static: their labels and depths
+    # match at zero flow, so ungated L_ss and L_3D push them to infinity (main job: moving-
+    # object abs_rel 0.95, worse than a constant depth's 0.85).
+    automask_scope: str = "all"
     # L_ss over the two sources: "mean" (sdjax's default: minimum at the true geometry) or
     # "min" (the paper's Eq. 6; not minimised at the truth, see semantic_loss).
     ss_reduce: str = "mean"
@@ -107,7 +113,8 @@ class ObjectiveConfig:
             raise ValueError(f"ObjectiveConfig.h: must be positive (metres), got {self.h}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"ObjectiveConfig.alpha: must lie in [0, 1], got {self.alpha}")
-        for name, allowed in (("automask_fill", AUTOMASK_FILLS), ("ss_reduce", REDUCTIONS),
+        for name, allowed in (("automask_fill", AUTOMASK_FILLS), ("automask_scope", ("img", "all")),
+                              ("ss_reduce", REDUCTIONS),
                               ("ss_surrogate", SS_SURROGATES), ("point_error", POINT_ERRORS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ObjectiveConfig.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
@@ -204,6 +211,16 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, step=None,
         # The un-warped error depends on no prediction: once for every scale.
         re_identity = jax.vmap(lambda p: reprojection_error(I_t, p, alpha=config.alpha))(I_src)
 
+    ss_identity = None
+    if "ss" in terms and config.automask and config.automask_scope == "all" and "img" in terms:
+        # L_ss of the un-warped sources: the fill of auto-masked pixels (no prediction in it).
+        grid = G.pixel_grid(H, W, dtype=images.dtype)
+        if smoothed:
+            dist = jax.vmap(lambda lab: smoothed_label_distance(S_t, lab, grid, num_classes=config.num_classes,
+                                                                dtype=images.dtype))(S_src)
+        else:
+            dist = 1.0 - jax.vmap(lambda lab: sampling.bilinear_label_agreement(lab, grid, S_t, dtype=images.dtype))(S_src)
+        ss_identity = {"identity": dist, "labels_identity": S_src}
     automask_weight = None
     if step is not None and config.automask_warmup > 0:
         automask_weight = (jnp.asarray(step) >= config.automask_warmup).astype(images.dtype)
@@ -220,6 +237,7 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, step=None,
         else:
             M = (~warp["valid"]).astype(jnp.float32)
         values, scale_maps = {"mismatch": jnp.mean(jnp.min(M, axis=0))}, {"mismatch": M, "depth": D[TARGET]}
+        gate = None
         if "img" in terms:
             k = None if key is None else jax.random.fold_in(key, s)
             v, m = image_loss(I_t, warp["image"], I_src, M, alpha=config.alpha, b=config.b,
@@ -227,24 +245,27 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, step=None,
                               automask_weight=automask_weight, key=k,
                               noise_scale=config.noise_scale, identity_error=re_identity)
             values.update(img=v, automask=jnp.mean(m["automask"]))
+            if config.automask and config.automask_scope == "all":
+                gate = m["automask"]
             scale_maps.update({f"img_{n}": x for n, x in m.items()})
         if "ss" in terms:
             ss_valid = warp["valid"] if config.ss_valid_only else None
+            fill = ss_identity if gate is not None and ss_identity is not None else {}
             if smoothed:
-                v, m = semantic_loss(S_t, warp["labels"], distance=warp["distance"], valid=ss_valid,
+                v, m = semantic_loss(S_t, warp["labels"], distance=warp["distance"], valid=ss_valid, weight=gate, **fill,
                                      reduce=config.ss_reduce)
             elif want_agreement:
-                v, m = semantic_loss(S_t, warp["labels"], agreement=warp["agreement"], valid=ss_valid,
+                v, m = semantic_loss(S_t, warp["labels"], agreement=warp["agreement"], valid=ss_valid, weight=gate, **fill,
                                      reduce=config.ss_reduce)
             else:
                 onehot = jax.nn.one_hot(warp["labels"], config.num_classes, dtype=images.dtype)
-                v, m = semantic_loss(S_t, warp["labels"], onehot_warped=onehot, valid=ss_valid,
+                v, m = semantic_loss(S_t, warp["labels"], onehot_warped=onehot, valid=ss_valid, weight=gate, **fill,
                                      reduce=config.ss_reduce)
             values.update(ss=m["exact_value"] if config.exact_ss else v, ss_exact=m["exact_value"])
             scale_maps.update(ss=m["loss"], ss_exact=m["exact"])
         if "3d" in terms:
             v, m = point_loss(G.backproject(D[TARGET], K), D[src], warp["uv"], T_tgt_src, M, K, h=config.h,
-                              error=config.point_error)
+                              error=config.point_error, weight=gate)
             values["3d"] = v
             scale_maps.update({f"3d_{n}": x for n, x in m.items()})
         if "road" in terms:

@@ -56,7 +56,8 @@ def point_error(points_tgt, depth_src, uv_src, T_tgt_src, K, *, relative: bool =
     return pe
 
 
-def point_loss(points_tgt, depths_src, uvs_src, T_tgt_src, mismatch, K, *, h: float = 1e3, error: str = "relative"):
+def point_loss(points_tgt, depths_src, uvs_src, T_tgt_src, mismatch, K, *, h: float = 1e3, error: str = "relative",
+               weight=None):
     r"""``L_3D``, the paper's Eq. (13): masked minimum over sources of ``mpe = pe + h M``.
 
     .. math::
@@ -78,6 +79,9 @@ def point_loss(points_tgt, depths_src, uvs_src, T_tgt_src, mismatch, K, *, h: fl
       h: the paper's constant ``h``.
       error: "metric" (the paper's ``pe``, metres) or "relative" (see ``point_error``;
         bounded by a few units for points in front of the cameras, so ``h`` still exceeds it).
+      weight: optional ``[h, w]`` gate in [0, 1] (the objective's auto-mask): a gated-off
+        pixel keeps its value but passes no gradient (``stop_gradient``), so the gate
+        changes what is learned, not what is reported.
 
     Returns:
       ``(value, maps)`` with maps ``loss``, ``pe`` ``[S, h, w]``, ``min_mpe``, ``keep``.
@@ -96,4 +100,7 @@ def point_loss(points_tgt, depths_src, uvs_src, T_tgt_src, mismatch, K, *, h: fl
     min_mpe = jnp.min(pe + h * mismatch, axis=0)
     keep = (min_mpe < h).astype(points_tgt.dtype)
     loss_map = keep * min_mpe
+    if weight is not None:
+        w = c.shape("weight", weight, "h w").astype(points_tgt.dtype)
+        loss_map = w * loss_map + (1 - w) * jax.lax.stop_gradient(loss_map)
     return jnp.mean(loss_map), {"loss": loss_map, "pe": pe, "min_mpe": min_mpe, "keep": keep}

@@ -86,7 +86,8 @@ def smoothed_label_distance(labels_tgt, labels_src, uv, *, num_classes: int = se
 
 
 def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=None, distance=None, valid=None,
-                  reduce: str = "mean", ignore_label: int = sem.IGNORE):
+                  weight=None, identity=None, labels_identity=None, reduce: str = "mean",
+                  ignore_label: int = sem.IGNORE):
     r"""``L_ss``, the paper's Eq. (6), exact and as a differentiable surrogate.
 
     Exact (as written, ``reduce="min"``): :math:`L_{ss} = \sum_{u,v} \min_{t'} [S_t \ne
@@ -139,6 +140,13 @@ def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=No
       agreement: ``[S, h, w]`` inner products ``<onehot(S_t), onehot_warped>``.
       distance: ``[S, h, w]`` per-source disagreement maps (``smoothed_label_distance``).
       valid: ``[S, h, w]`` bool, the sample lies inside the source image (None: all do).
+      weight: optional ``[h, w]`` gate in [0, 1] (the objective's auto-mask): a pixel
+        counts ``weight`` times its warped value plus ``1 - weight`` times its value at
+        the identity warp (``identity``, ``labels_identity``; 0 if not given), as
+        Monodepth2's auto-mask fills masked pixels with the identity error, so masking
+        more pixels does not lower the loss.
+      identity: ``[S, h, w]`` the surrogate's disagreement of the un-warped sources.
+      labels_identity: ``[S, h, w]`` the un-warped source labels (for the exact form).
       reduce: "mean" or "min" over the sources (see above).
 
     Returns:
@@ -170,8 +178,16 @@ def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=No
         return jnp.min(jnp.where(v > 0, x, jnp.inf), axis=0)
 
     labelled = ((labels_tgt != ignore_label) & (n_valid > 0)).astype(dtype)
-    surrogate = jnp.where(labelled > 0, combine(disagree), 0.0)
-    exact = jnp.where(labelled > 0, combine((labels_warped != labels_tgt).astype(dtype)), 0.0)
+    surrogate = combine(disagree)
+    exact = combine((labels_warped != labels_tgt).astype(dtype))
+    if weight is not None:
+        w = c.shape("weight", weight, "h w").astype(dtype)
+        fill = 0.0 if identity is None else combine(c.floating("identity", identity, "S h w", like=disagree))
+        fill_exact = 0.0 if labels_identity is None else combine(
+            (c.integer("labels_identity", labels_identity, "S h w") != labels_tgt).astype(dtype))
+        surrogate, exact = w * surrogate + (1 - w) * fill, w * exact + (1 - w) * fill_exact
+    surrogate = jnp.where(labelled > 0, surrogate, 0.0)
+    exact = jnp.where(labelled > 0, exact, 0.0)
     n = jnp.maximum(jnp.sum(labelled), 1.0)
     maps = {"loss": surrogate, "exact": exact, "exact_value": jnp.sum(exact) / n}
     return jnp.sum(surrogate) / n, maps

@@ -144,5 +144,5 @@ def test_translation_angles_are_scale_free_and_see_a_sideways_motion():
     np.testing.assert_allclose(translation_angles(gt, side), [90.0, np.degrees(np.arctan2(1.0, 0.1))], atol=1e-6)
     assert np.isnan(translation_angles(np.stack([np.eye(4)]), side[:1]))[0]
     T_w_c = chain(gt[[0, 0, 0]])
-    r = evaluate_pose(T_w_c, side[[0, 0]])
+    r = evaluate_pose(T_w_c, side[[0, 0, 0]])
     assert r["t_angle_mean"] == pytest.approx(90.0)

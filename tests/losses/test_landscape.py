@@ -114,15 +114,10 @@ def test_photometric_and_total_are_lowest_at_the_truth_everywhere(term):
 
 def test_semantic_reconstruction_is_lowest_at_the_truth():
     values = landscape()
-    # The trainable surrogate: every depth scale, everything far, every axis at the large
-    # size, and every axis but the forward one at the small size. Forward-speed errors of
-    # 5 % barely move label boundaries and are within the label noise (semantic_loss).
-    assert _above_truth(values, "ss", _names(small=False)) == {}
-    assert _above_truth(values, "ss", _names(depth=False, far=False, large=False, skip=("tz",))) == {}
-    tz = [values[f"tz {s}small"]["ss"] for s in "+-"]
-    assert min(tz) > 0.99 * values["truth"]["ss"]
-    # The exact bracket (reported, not trained), mean over sources: the large errors.
-    assert _above_truth(values, "ss_exact", _names(small=False)) == {}
+    # The trainable surrogate and the exact bracket (reported, not trained), both gated by
+    # the auto-mask (the default): every candidate.
+    assert _above_truth(values, "ss", _names()) == {}
+    assert _above_truth(values, "ss_exact", _names()) == {}
 
 
 def test_point_loss_is_lowest_at_the_truth_everywhere():
@@ -158,7 +153,7 @@ def test_road_and_smoothness_do_not_depend_on_scale_or_pose():
 def test_the_papers_minimum_over_sources_in_l_ss_is_not_lowest_at_the_truth():
     # Why sdjax reduces L_ss over the sources by a mean: with the paper's minimum (and the
     # bilinear surrogate with border samples counted) some wrong geometry scores lower.
-    paper = L.ObjectiveConfig(ss_reduce="min", ss_surrogate="bilinear", ss_valid_only=False)
+    paper = L.ObjectiveConfig(ss_reduce="min", ss_surrogate="bilinear", ss_valid_only=False, automask_scope="img")
     values = landscape(paper)
     assert _above_truth(values, "ss", _names()) != {}
     assert _above_truth(values, "ss_exact", _names()) != {}
@@ -190,10 +185,22 @@ def test_the_smoothed_surrogate_does_not_charge_label_boundaries_at_sub_pixel_wa
     # on pixel centres (the identity warp) but charges every boundary pixel at the truth's
     # fractional warp; the smoothed labels separate the truth from the identity warp more
     # sharply.
-    smoothed = landscape(L.ObjectiveConfig(), noise=0.0)
-    bilinear = landscape(L.ObjectiveConfig(ss_surrogate="bilinear"), noise=0.0)
+    # (The auto-mask gate off: the surrogates alone.)
+    smoothed = landscape(L.ObjectiveConfig(automask_scope="img"), noise=0.0)
+    bilinear = landscape(L.ObjectiveConfig(ss_surrogate="bilinear", automask_scope="img"), noise=0.0)
     identity, truth = bilinear["identity warp"], bilinear["truth"]
     np.testing.assert_allclose(identity["ss"], identity["ss_exact"], rtol=1e-5)
     assert truth["ss"] > 1.1 * truth["ss_exact"]
     ratio = lambda v: v["truth"]["ss"] / v["identity warp"]["ss"]  # noqa: E731
     assert ratio(smoothed) < 0.7 * ratio(bilinear)
+
+
+def test_without_the_auto_mask_gate_every_term_but_l_ss_stays_lowest_at_the_truth():
+    # automask_scope="img" (the paper: only L_img auto-masked). The default gate makes
+    # auto-masked pixels cost their identity value in L_ss and drop out of L_3D; without it
+    # L_ss is within label noise of the truth along the forward speed (semantic_loss).
+    values = landscape(L.ObjectiveConfig(automask_scope="img"))
+    for term in ("3d", "img", "total"):
+        assert _above_truth(values, term, _names()) == {}, term
+    assert _above_truth(values, "ss", _names(small=False)) == {}
+    assert min(values[f"tz {s}small"]["ss"] for s in "+-") > 0.99 * values["truth"]["ss"]

@@ -45,7 +45,7 @@ def test_truth_gives_small_terms_that_grow_with_wrong_depth_or_pose():
         assert float(wrong["3d"]) > 1.5 * float(truth["3d"])
         assert float(np.median(wmaps["3d_loss"])) > 100 * float(np.median(maps["3d_loss"])) + 1e-3
     _, wrong, _ = _run(s, s.depths * 0.5)
-    assert float(wrong["ss_exact"]) > 1.8 * float(truth["ss_exact"])
+    assert float(wrong["ss_exact"]) > 1.5 * float(truth["ss_exact"])
 
 
 def test_swapping_the_sources_leaves_the_objective_unchanged():

@@ -195,3 +195,17 @@ def test_semantic_loss_leaves_out_samples_outside_the_source(reduce):
     np.testing.assert_allclose(value, per_pixel[:3].sum() / 15)  # 15 counted pixels
     with pytest.raises(ValueError, match="reduce"):
         L.semantic_loss(tgt, warped, distance=dist, reduce="max")
+
+
+def test_a_gated_pixel_costs_its_identity_value():
+    rng = np.random.default_rng(3)
+    tgt = rng.integers(0, 3, size=(4, 5)).astype(np.int32)
+    warped = rng.integers(0, 3, size=(2, 4, 5)).astype(np.int32)
+    src = rng.integers(0, 3, size=(2, 4, 5)).astype(np.int32)
+    dist, ident = rng.uniform(size=(2, 4, 5)), rng.uniform(size=(2, 4, 5))
+    gate = (rng.uniform(size=(4, 5)) > 0.5).astype(np.float64)
+    _, open_ = L.semantic_loss(tgt, warped, distance=dist)
+    _, shut = L.semantic_loss(tgt, src, distance=ident)
+    _, gated = L.semantic_loss(tgt, warped, distance=dist, weight=gate, identity=ident, labels_identity=src)
+    for key in ("loss", "exact"):
+        np.testing.assert_allclose(gated[key], np.where(gate > 0, open_[key], shut[key]), atol=1e-12)
