@@ -211,8 +211,9 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, step=None,
         # The un-warped error depends on no prediction: once for every scale.
         re_identity = jax.vmap(lambda p: reprojection_error(I_t, p, alpha=config.alpha))(I_src)
 
+    gated = "img" in terms and config.automask and config.automask_scope == "all"
     ss_identity = None
-    if "ss" in terms and config.automask and config.automask_scope == "all" and "img" in terms:
+    if "ss" in terms and gated:
         # L_ss of the un-warped sources: the fill of auto-masked pixels (no prediction in it).
         grid = G.pixel_grid(H, W, dtype=images.dtype)
         if smoothed:
@@ -245,22 +246,20 @@ def objective(images, depths, T_src_tgt, semantics, K, *, key=None, step=None,
                               automask_weight=automask_weight, key=k,
                               noise_scale=config.noise_scale, identity_error=re_identity)
             values.update(img=v, automask=jnp.mean(m["automask"]))
-            if config.automask and config.automask_scope == "all":
+            if gated:
                 gate = m["automask"]
             scale_maps.update({f"img_{n}": x for n, x in m.items()})
         if "ss" in terms:
             ss_valid = warp["valid"] if config.ss_valid_only else None
-            fill = ss_identity if gate is not None and ss_identity is not None else {}
+            fill = ss_identity or {}
             if smoothed:
-                v, m = semantic_loss(S_t, warp["labels"], distance=warp["distance"], valid=ss_valid, weight=gate, **fill,
-                                     reduce=config.ss_reduce)
+                disagreement = {"distance": warp["distance"]}
             elif want_agreement:
-                v, m = semantic_loss(S_t, warp["labels"], agreement=warp["agreement"], valid=ss_valid, weight=gate, **fill,
-                                     reduce=config.ss_reduce)
+                disagreement = {"agreement": warp["agreement"]}
             else:
-                onehot = jax.nn.one_hot(warp["labels"], config.num_classes, dtype=images.dtype)
-                v, m = semantic_loss(S_t, warp["labels"], onehot_warped=onehot, valid=ss_valid, weight=gate, **fill,
-                                     reduce=config.ss_reduce)
+                disagreement = {"onehot_warped": jax.nn.one_hot(warp["labels"], config.num_classes, dtype=images.dtype)}
+            v, m = semantic_loss(S_t, warp["labels"], **disagreement, valid=ss_valid, weight=gate, **fill,
+                                 reduce=config.ss_reduce)
             values.update(ss=m["exact_value"] if config.exact_ss else v, ss_exact=m["exact_value"])
             scale_maps.update(ss=m["loss"], ss_exact=m["exact"])
         if "3d" in terms:
