@@ -14,7 +14,9 @@ synthesise :math:`\hat I_{t' \to t}`, and the nearest-neighbour sampler it uses 
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 from sdjax._checks import Contract
 
@@ -25,7 +27,7 @@ def _in_bounds(u, v, h: int, w: int):
     return (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
 
 
-def bilinear(image, uv):
+def bilinear(image: ArrayLike, uv: ArrayLike) -> tuple[jax.Array, jax.Array]:
     r"""Samples ``image`` at ``uv`` by bilinear interpolation with border padding.
 
     Differentiable in both ``image`` and ``uv``. Inside a pixel cell the gradient with
@@ -72,7 +74,8 @@ def _blend(corner, corners, fu, fv):
     return top * (1 - fv) + bottom * fv
 
 
-def bilinear_label_agreement(labels, uv, labels_tgt, *, dtype=jnp.float32):
+def bilinear_label_agreement(labels: ArrayLike, uv: ArrayLike, labels_tgt: ArrayLike, *,
+                             dtype: DTypeLike = jnp.float32) -> jax.Array:
     r"""``<onehot(labels_tgt), bilinear(onehot(labels), uv)>`` without the one-hot maps.
 
     The bilinearly interpolated one-hot of ``labels``, read at the class ``labels_tgt``:
@@ -98,7 +101,7 @@ def bilinear_label_agreement(labels, uv, labels_tgt, *, dtype=jnp.float32):
     return _blend(lambda i, j: (labels[i, j] == labels_tgt).astype(dtype), corners, fu.astype(dtype), fv.astype(dtype))
 
 
-def nearest(labels, uv):
+def nearest(labels: ArrayLike, uv: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """Samples an integer label map at ``uv``, taking the nearest pixel centre.
 
     Never invents a label: every output is a value of ``labels``. Ties (a coordinate

@@ -1,6 +1,6 @@
 r"""Pinhole camera: pixel grid, back-projection, projection and intrinsics scaling.
 
-Conventions (see DESIGN.md): camera frame x right, y down, z forward (KITTI); pixel
+Conventions (see docs/architecture.md): camera frame x right, y down, z forward (KITTI); pixel
 coordinates ``(u, v) = (column, row)`` with pixel *centres* at integers, so the image
 ``[H, W]`` covers ``u in [-0.5, W - 0.5]`` and the centre of the top-left pixel is
 ``(0, 0)`` (the ``align_corners=True`` convention of ``sdjax.sampling``). Depth is the
@@ -12,7 +12,9 @@ of ``p_{t'} ~ K T D K^{-1} p_t`` (``project``).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 from sdjax._checks import Contract
 
@@ -25,7 +27,7 @@ __all__ = ["backproject", "intrinsics", "pixel_grid", "project", "scale_intrinsi
 MIN_DEPTH = 1e-3
 
 
-def pixel_grid(h: int, w: int, *, dtype=jnp.float32):
+def pixel_grid(h: int, w: int, *, dtype: DTypeLike = jnp.float32) -> jax.Array:
     """Pixel-centre coordinates of an ``h x w`` image.
 
     Args:
@@ -45,7 +47,8 @@ def pixel_grid(h: int, w: int, *, dtype=jnp.float32):
     return jnp.stack([u, v], axis=-1)
 
 
-def intrinsics(fx, fy, cx, cy, *, dtype=jnp.float32):
+def intrinsics(fx: ArrayLike, fy: ArrayLike, cx: ArrayLike, cy: ArrayLike, *,
+               dtype: DTypeLike = jnp.float32) -> jax.Array:
     """The ``[3, 3]`` matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` from four scalars."""
     c = Contract("intrinsics")
     fx, fy, cx, cy = (c.shape(n, jnp.asarray(x, dtype), "") for n, x in zip(("fx", "fy", "cx", "cy"), (fx, fy, cx, cy)))
@@ -54,7 +57,7 @@ def intrinsics(fx, fy, cx, cy, *, dtype=jnp.float32):
     return jnp.stack([jnp.stack([fx, z, cx]), jnp.stack([z, fy, cy]), jnp.stack([z, z, o])])
 
 
-def backproject(depth, K):
+def backproject(depth: ArrayLike, K: ArrayLike) -> jax.Array:
     r"""3D point of every pixel: ``P = depth(p) K^{-1} p`` (the paper's ``P_t``).
 
     Args:
@@ -75,7 +78,7 @@ def _unproject(uv, z, K):
     return (pix @ jnp.linalg.inv(K).T) * z[..., None]
 
 
-def unproject(uv, z, K):
+def unproject(uv: ArrayLike, z: ArrayLike, K: ArrayLike) -> jax.Array:
     r"""3D points of pixels at arbitrary (sub-pixel) coordinates: ``P = z K^{-1} [u, v, 1]``.
 
     ``backproject`` is the special case ``uv = pixel_grid(h, w)``. The paper's 3D point
@@ -102,7 +105,7 @@ def unproject(uv, z, K):
     return _unproject(uv, z, K)
 
 
-def project(points, K, *, eps: float = MIN_DEPTH):
+def project(points: ArrayLike, K: ArrayLike, *, eps: float = MIN_DEPTH) -> tuple[jax.Array, jax.Array]:
     r"""Pixel coordinates of 3D camera-frame points: ``p ~ K P``.
 
     The depth is clamped to ``eps`` before dividing, so points behind the camera or on
@@ -127,7 +130,7 @@ def project(points, K, *, eps: float = MIN_DEPTH):
     return uv, z
 
 
-def scale_intrinsics(K, sx, sy):
+def scale_intrinsics(K: ArrayLike, sx: ArrayLike, sy: ArrayLike) -> jax.Array:
     r"""Intrinsics of the same camera after resizing its image by ``(sx, sy)``.
 
     With pixel centres at integers, the image edges ``-0.5`` and ``W - 0.5`` must map to

@@ -2,6 +2,9 @@ r"""Target pixel -> source pixel: the paper's Eq. (1), ``p_{t'} ~ K T_{t->t'} D_
 
 from __future__ import annotations
 
+import jax
+from jax.typing import ArrayLike
+
 from sdjax._checks import Contract
 from sdjax.geometry.camera import MIN_DEPTH, backproject, project
 from sdjax.geometry.se3 import transform_points
@@ -9,7 +12,8 @@ from sdjax.geometry.se3 import transform_points
 __all__ = ["reproject"]
 
 
-def reproject(depth_tgt, T_src_tgt, K, *, eps: float = MIN_DEPTH):
+def reproject(depth_tgt: ArrayLike, T_src_tgt: ArrayLike, K: ArrayLike, *,
+              eps: float = MIN_DEPTH) -> tuple[jax.Array, jax.Array, jax.Array]:
     r"""Where every target pixel lands in the source image (the paper's Eq. 1).
 
     Back-projects each target pixel with its depth, moves the point into the source

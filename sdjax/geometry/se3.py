@@ -1,6 +1,6 @@
 r"""Rigid transforms: SO(3) and SE(3) exponential and logarithm, inverse, composition.
 
-Conventions (see DESIGN.md):
+Conventions (see docs/architecture.md):
 
 * A transform ``T_a_b`` is a ``[4, 4]`` homogeneous matrix that maps points from frame
   ``b`` into frame ``a``: ``p_a = T_a_b @ p_b``. Composition chains the names:
@@ -25,7 +25,9 @@ both ``theta = 0`` and ``theta = pi`` where ``arccos((tr R - 1) / 2)`` is not.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from sdjax._checks import Contract
 
@@ -109,7 +111,7 @@ def _so3_exp(w):
     return _eye_like(w, 3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
 
 
-def so3_exp(w):
+def so3_exp(w: ArrayLike) -> jax.Array:
     r"""Rotation matrix of an axis-angle vector (Rodrigues' formula).
 
     ``R = I + (sin t / t) W + ((1 - cos t) / t^2) W^2`` with ``W = hat(w)``, ``t = |w|``.
@@ -166,7 +168,7 @@ def _so3_log(R):
     return jnp.where(small, series, exact)[..., None] * v
 
 
-def so3_log(R):
+def so3_log(R: ArrayLike) -> jax.Array:
     r"""Axis-angle vector of a rotation matrix, the inverse of ``so3_exp``.
 
     Returns the principal value: ``|w| in [0, pi]``. At exactly ``pi`` the axis sign is
@@ -190,7 +192,7 @@ def _assemble(R, t):
     return jnp.concatenate([top, bottom], axis=-2)
 
 
-def se3_exp(xi):
+def se3_exp(xi: ArrayLike) -> jax.Array:
     r"""Group exponential of a twist: ``T = exp(hat(xi))``.
 
     ``R = so3_exp(w)``, ``t = V(w) v`` with ``V = I + B W + C W^2``,
@@ -213,7 +215,7 @@ def se3_exp(xi):
     return _assemble(R, (V @ v[..., None])[..., 0])
 
 
-def se3_log(T):
+def se3_log(T: ArrayLike) -> jax.Array:
     r"""Group logarithm, the inverse of ``se3_exp`` for rotations of angle below ``pi``.
 
     ``w = so3_log(R)``, ``v = V(w)^{-1} t`` with ``V^{-1} = I - W/2 + D W^2``,
@@ -235,7 +237,7 @@ def se3_log(T):
     return jnp.concatenate([v, w], axis=-1)
 
 
-def se3_inverse(T_a_b):
+def se3_inverse(T_a_b: ArrayLike) -> jax.Array:
     """Inverse of a rigid transform, ``T_b_a = [R^T, -R^T t]``, exact (no matrix solve).
 
     Args:
@@ -250,7 +252,7 @@ def se3_inverse(T_a_b):
     return _assemble(R_t, -(R_t @ t[..., None])[..., 0])
 
 
-def compose(*transforms):
+def compose(*transforms: ArrayLike) -> jax.Array:
     """Chains rigid transforms left to right: ``compose(T_a_b, T_b_c) == T_a_c``.
 
     Args:
@@ -269,7 +271,7 @@ def compose(*transforms):
     return out
 
 
-def transform_points(T_a_b, points_b):
+def transform_points(T_a_b: ArrayLike, points_b: ArrayLike) -> jax.Array:
     """Maps 3D points from frame ``b`` into frame ``a``: ``p_a = R p_b + t``.
 
     Args:
@@ -285,7 +287,7 @@ def transform_points(T_a_b, points_b):
     return points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
 
 
-def pose_vec_to_mat(pose):
+def pose_vec_to_mat(pose: ArrayLike) -> jax.Array:
     """Rigid transform of a pose vector ``(tx, ty, tz, wx, wy, wz)``.
 
     The translation is taken as it is and the rotation by the axis-angle exponential, as
@@ -302,7 +304,7 @@ def pose_vec_to_mat(pose):
     return _assemble(_so3_exp(pose[..., 3:]), pose[..., :3])
 
 
-def mat_to_pose_vec(T):
+def mat_to_pose_vec(T: ArrayLike) -> jax.Array:
     """Inverse of ``pose_vec_to_mat``: ``(t, so3_log(R))``.
 
     Args:

@@ -1,4 +1,4 @@
-r"""The paper's total loss (Sec. 3.4), ``L = l1 L_img + l2 L_ss + l3 L_3D + l4 L_road + l5 L_smooth``.
+r"""The paper's total loss, Eq. (15) (Sec. 3.4): ``L = l1 L_img + l2 L_ss + l3 L_3D + l4 L_road + l5 L_smooth``.
 
 One example of a three-frame snippet ``(t-1, t, t+1)``, frame 1 the target. Multi-scale,
 the Monodepth2 way: each decoder scale's depth is upsampled (bilinear, half-pixel
@@ -19,11 +19,12 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from sdjax import geometry as G
 from sdjax import sampling
 from sdjax._checks import Contract
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 from sdjax.losses.photometric import AUTOMASK_FILLS, image_loss, reprojection_error
 from sdjax.losses.points import POINT_ERRORS, point_loss
 from sdjax.losses.semantic import REDUCTIONS, road_loss, semantic_loss, semantic_mismatch_mask, smoothed_label_distance
@@ -58,7 +59,7 @@ class ObjectiveConfig:
     automask: bool = True
     # What an auto-masked pixel contributes to L_img: "identity" (sdjax's default,
     # Monodepth2's code: the per-pixel minimum of the warped and the un-warped error, so a
-    # masked pixel costs its identity error) or "zero" (the paper's Eq. 8 as written: the
+    # masked pixel costs its identity error) or "zero" (the paper's Eq. 9 as written: the
     # bracket times the error; wrong motions that mask more pixels then score lower).
     automask_fill: str = "identity"
     # Training steps at the start without the auto-mask (0: the paper, always on). At the
@@ -74,7 +75,7 @@ class ObjectiveConfig:
     # object abs_rel 0.95, worse than a constant depth's 0.85).
     automask_scope: str = "all"
     # L_ss over the two sources: "mean" (sdjax's default: minimum at the true geometry) or
-    # "min" (the paper's Eq. 6; not minimised at the truth, see semantic_loss).
+    # "min" (the paper's Eq. 7; not minimised at the truth, see semantic_loss).
     ss_reduce: str = "mean"
     # L_ss surrogate: "smoothed" (sdjax's default, smoothed_label_distance: unbiased at
     # label boundaries) or "bilinear" (1 - bilinearly warped one-hot at the target class).
@@ -128,8 +129,9 @@ class ObjectiveConfig:
         return getattr(self, f"w_{term}")
 
 
-def warp_source(depth_tgt, T_src_tgt, K, image_src, labels_src, *, num_classes: int | None = None, labels_tgt=None,
-                label_distance: bool = False):
+def warp_source(depth_tgt: ArrayLike, T_src_tgt: ArrayLike, K: ArrayLike, image_src: ArrayLike, labels_src: ArrayLike,
+                *, num_classes: int | None = None, labels_tgt: ArrayLike | None = None,
+                label_distance: bool = False) -> dict[str, jax.Array]:
     r"""Synthesises the target view from one source: :math:`\hat I_{t'\to t}`, :math:`\hat S_{t'\to t}`.
 
     Args:
@@ -169,8 +171,10 @@ def _resize(x, shape):
     return x if x.shape == tuple(shape) else jax.image.resize(x, shape, method="linear")
 
 
-def objective(images, depths, T_src_tgt, semantics, K, *, key=None, step=None,
-              config: ObjectiveConfig = ObjectiveConfig()):
+def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_tgt: ArrayLike, semantics: ArrayLike,
+              K: ArrayLike, *, key: jax.Array | None = None, step: ArrayLike | None = None,
+              config: ObjectiveConfig = ObjectiveConfig()
+              ) -> tuple[jax.Array, dict[str, jax.Array], dict[str, jax.Array]]:
     r"""The total loss of one snippet, every term, and the per-pixel maps of the finest scale.
 
     Args:

@@ -17,6 +17,7 @@ import functools
 import jax
 import jax.numpy as jnp
 from jax import lax
+from jax.typing import ArrayLike
 
 from sdjax._checks import Contract
 
@@ -29,7 +30,7 @@ SSIM_C1 = 0.01**2
 SSIM_C2 = 0.03**2
 
 
-def box3(x):
+def box3(x: ArrayLike) -> jax.Array:
     """3x3 mean filter with reflection padding (PyTorch ``ReflectionPad2d(1)``) over the
     last two axes of ``[..., h, w]``."""
     p = jnp.pad(x, ((0, 0),) * (x.ndim - 2) + ((1, 1), (1, 1)), mode="reflect")
@@ -103,7 +104,7 @@ def _ssim_bwd(res, g):
 _ssim.defvjp(_ssim_fwd, _ssim_bwd)
 
 
-def ssim_dissimilarity(x, y):
+def ssim_dissimilarity(x: ArrayLike, y: ArrayLike) -> jax.Array:
     r"""Per-pixel ``clip((1 - SSIM(x, y)) / 2, 0, 1)``, averaged over channels.
 
     The Monodepth2 convention: 3x3 box-filter statistics with reflection padding 1,
@@ -124,7 +125,7 @@ def ssim_dissimilarity(x, y):
     return jnp.mean(jnp.clip((1 - _ssim(x, y)) / 2, 0, 1), axis=0)
 
 
-def reprojection_error(target, pred, *, alpha: float = 0.85):
+def reprojection_error(target: ArrayLike, pred: ArrayLike, *, alpha: float = 0.85) -> jax.Array:
     r"""The paper's Eq. (2), ``re = (alpha / 2) (1 - SSIM) + (1 - alpha) |I_t - I_hat|``.
 
     ``(1 - SSIM) / 2`` is clipped to [0, 1] and the L1 term is the *mean* over channels, as
@@ -146,8 +147,8 @@ def reprojection_error(target, pred, *, alpha: float = 0.85):
     return alpha * ssim_dissimilarity(target, pred) + (1 - alpha) * l1
 
 
-def auto_mask(min_error, min_identity_error, *, noise=None):
-    r"""Monodepth2's auto-mask, the Iverson bracket of the paper's Eqs. (4) and (8).
+def auto_mask(min_error: ArrayLike, min_identity_error: ArrayLike, *, noise: ArrayLike | None = None) -> jax.Array:
+    r"""Monodepth2's auto-mask, the Iverson bracket of the paper's Eqs. (4) and (9).
 
     ``mu = [min_t' (m)re(I_t, I_hat_{t'->t}) < min_t' re(I_t, I_{t'})]``: keep a pixel only
     where warping explains it better than not moving at all (static camera, objects
@@ -174,10 +175,11 @@ def auto_mask(min_error, min_identity_error, *, noise=None):
     return min_error < min_identity_error
 
 
-def image_loss(target, warped, sources, mismatch, *, alpha: float = 0.85, b: float = 2.0,
-               automask: bool = True, automask_fill: str = "identity", automask_weight=None, key=None,
-               noise_scale: float = 1e-5, identity_error=None):
-    r"""``L_img``, the paper's Eq. (8): auto-masked minimum of ``mre = re + b M_{t'}``.
+def image_loss(target: ArrayLike, warped: ArrayLike, sources: ArrayLike, mismatch: ArrayLike, *, alpha: float = 0.85,
+               b: float = 2.0, automask: bool = True, automask_fill: str = 'identity',
+               automask_weight: ArrayLike | None = None, key: jax.Array | None = None, noise_scale: float = 1e-05,
+               identity_error: ArrayLike | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
+    r"""``L_img``, the paper's Eq. (9): auto-masked minimum of ``mre = re + b M_{t'}``.
 
     .. math::
        L_{img} = \sum_{u,v} \Big[\min_{t'} mre(I_t, \hat I_{t'\to t}) < \min_{t'} re(I_t, I_{t'})\Big]

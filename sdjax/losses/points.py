@@ -1,9 +1,10 @@
-r"""The paper's 3D point loss ``L_3D`` (Sec. 3.3, Eqs. 10-13)."""
+r"""The paper's 3D point loss ``L_3D`` (Sec. 3.3, Eqs. 11-14)."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from sdjax import geometry as G
 from sdjax import sampling
@@ -15,13 +16,14 @@ __all__ = ["POINT_ERRORS", "point_error", "point_loss"]
 POINT_ERRORS = ("relative", "metric")
 
 
-def point_error(points_tgt, depth_src, uv_src, T_tgt_src, K, *, relative: bool = False):
+def point_error(points_tgt: ArrayLike, depth_src: ArrayLike, uv_src: ArrayLike, T_tgt_src: ArrayLike, K: ArrayLike, *,
+                relative: bool = False) -> jax.Array:
     r"""``pe(P_t, P_hat_{t'->t}) = |P_t - T_{t'->t} P_{t'}|_1`` per target pixel.
 
-    ``P_t = D_t(p_t) K^{-1} p_t`` (Eq. 10) is the target pixel's point;
-    ``P_{t'} = D_{t'}(p_{t'}) K^{-1} p_{t'}`` (Eq. 11) lifts the reprojected location
+    ``P_t = D_t(p_t) K^{-1} p_t`` (Eq. 11) is the target pixel's point;
+    ``P_{t'} = D_{t'}(p_{t'}) K^{-1} p_{t'}`` (Eq. 12) lifts the reprojected location
     ``p_{t'}`` with the *source* depth map sampled bilinearly there; ``T_tgt_src`` (the
-    paper's :math:`\hat T_{t' \to t}`) brings it back into the target frame (Eq. 12).
+    paper's :math:`\hat T_{t' \to t}`) brings it back into the target frame (Eq. 13).
 
     ``relative``: divide by the mean depth of the two points,
     ``pe / ((z(P_t) + |z(P_hat)|) / 2)`` (floored at ``geometry.MIN_DEPTH``). In metres, a
@@ -56,9 +58,10 @@ def point_error(points_tgt, depth_src, uv_src, T_tgt_src, K, *, relative: bool =
     return pe
 
 
-def point_loss(points_tgt, depths_src, uvs_src, T_tgt_src, mismatch, K, *, h: float = 1e3, error: str = "relative",
-               weight=None):
-    r"""``L_3D``, the paper's Eq. (13): masked minimum over sources of ``mpe = pe + h M``.
+def point_loss(points_tgt: ArrayLike, depths_src: ArrayLike, uvs_src: ArrayLike, T_tgt_src: ArrayLike,
+               mismatch: ArrayLike, K: ArrayLike, *, h: float = 1000.0, error: str = 'relative',
+               weight: ArrayLike | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
+    r"""``L_3D``, the paper's Eq. (14): masked minimum over sources of ``mpe = pe + h M``.
 
     .. math::
        L_{3D} = \sum_{u,v} \Big[\min_{t'} mpe < h\Big] \min_{t'} mpe,\qquad

@@ -1,28 +1,33 @@
 r"""Semantic terms: the mismatch mask ``M_{t'}``, ``L_ss`` and the road prior ``L_road``.
 
-Paper, Sec. 3.2: Eqs. (6) ``L_ss``, (7) ``M_{t'}`` and (9) ``L_road``. Each written with an
-Iverson bracket, which is piecewise constant and passes no gradient; as DESIGN.md asks,
+Paper, Sec. 3.2: Eqs. (7) ``L_ss``, (8) ``M_{t'}`` and (10) ``L_road``. Each written with an
+Iverson bracket, which is piecewise constant and passes no gradient; as docs/architecture.md says,
 the exact form is kept for reporting and a differentiable surrogate stands beside it for
 training. Per-example kernels; sources stacked on a leading axis ``S``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike, DTypeLike
 
 from sdjax import sampling
 from sdjax._checks import Contract
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 from sdjax.losses.photometric import box3
 
 __all__ = ["REDUCTIONS", "road_loss", "semantic_loss", "semantic_mismatch_mask", "smoothed_label_distance"]
 
-#: How ``L_ss`` combines its two sources: "mean" (sdjax's default) or "min" (the paper's Eq. 6).
+#: How ``L_ss`` combines its two sources: "mean" (sdjax's default) or "min" (the paper's Eq. 7).
 REDUCTIONS = ("mean", "min")
 
 
-def semantic_mismatch_mask(labels_tgt, labels_warped, valid, *, ignore_label: int = sem.IGNORE):
-    r"""The paper's Eq. (7), ``M_{t'} = [S_t != S_hat_{t'->t}]``, with invalid samples masked.
+def semantic_mismatch_mask(labels_tgt: ArrayLike, labels_warped: ArrayLike, valid: ArrayLike, *,
+                           ignore_label: int = sem.IGNORE) -> jax.Array:
+    r"""The paper's Eq. (8), ``M_{t'} = [S_t != S_hat_{t'->t}]``, with invalid samples masked.
 
     1 where the nearest-neighbour warped source label differs from the target label, or
     where the sample is not usable (outside the source image or behind the source camera,
@@ -48,7 +53,8 @@ def semantic_mismatch_mask(labels_tgt, labels_warped, valid, *, ignore_label: in
     return (differ | ~valid.astype(bool)).astype(jnp.float32)
 
 
-def smoothed_label_distance(labels_tgt, labels_src, uv, *, num_classes: int = sem.NUM_CLASSES, dtype=jnp.float32):
+def smoothed_label_distance(labels_tgt: ArrayLike, labels_src: ArrayLike, uv: ArrayLike, *,
+                            num_classes: int = sem.NUM_CLASSES, dtype: DTypeLike = jnp.float32) -> jax.Array:
     r"""An unbiased differentiable label mismatch: ``0.5 |B(1_{S_t}) - bilinear(B(1_{S_{t'}}))(p_{t'})|^2``.
 
     ``1_S`` is the one-hot map and ``B`` the 3x3 box filter (reflection padding): both
@@ -85,10 +91,12 @@ def smoothed_label_distance(labels_tgt, labels_src, uv, *, num_classes: int = se
     return 0.5 * jnp.sum((jnp.moveaxis(smooth(labels_tgt), 0, -1) - src) ** 2, axis=-1)
 
 
-def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=None, distance=None, valid=None,
-                  weight=None, identity=None, labels_identity=None, reduce: str = "mean",
-                  ignore_label: int = sem.IGNORE):
-    r"""``L_ss``, the paper's Eq. (6), exact and as a differentiable surrogate.
+def semantic_loss(labels_tgt: ArrayLike, labels_warped: ArrayLike, *, onehot_warped: ArrayLike | None = None,
+                  agreement: ArrayLike | None = None, distance: ArrayLike | None = None,
+                  valid: ArrayLike | None = None, weight: ArrayLike | None = None, identity: ArrayLike | None = None,
+                  labels_identity: ArrayLike | None = None, reduce: str = "mean",
+                  ignore_label: int = sem.IGNORE) -> tuple[jax.Array, dict[str, jax.Array]]:
+    r"""``L_ss``, the paper's Eq. (7), exact and as a differentiable surrogate.
 
     Exact (as written, ``reduce="min"``): :math:`L_{ss} = \sum_{u,v} \min_{t'} [S_t \ne
     \hat S_{t'\to t}]` with the nearest-neighbour warp. Piecewise constant in depth and
@@ -193,8 +201,9 @@ def semantic_loss(labels_tgt, labels_warped, *, onehot_warped=None, agreement=No
     return jnp.sum(surrogate) / n, maps
 
 
-def road_loss(depth, labels, *, classes=(sem.ROAD, sem.SIDEWALK)):
-    r"""``L_road``, the paper's Eq. (9): on roads, the pixel above must not be nearer.
+def road_loss(depth: ArrayLike, labels: ArrayLike, *, classes: Sequence[int] = (sem.ROAD, sem.SIDEWALK)
+              ) -> tuple[jax.Array, dict[str, jax.Array]]:
+    r"""``L_road``, the paper's Eq. (10): on roads, the pixel above must not be nearer.
 
     Exact: :math:`\sum_{u,v} R^{u,v} R^{u,v-1} [D^{u,v} > D^{u,v-1}]`, where row ``v - 1``
     is the pixel directly above and ``R`` marks road and sidewalk pixels: the fraction of

@@ -1,15 +1,17 @@
-r"""Edge-aware smoothness ``L_smooth`` (paper Sec. 3.1, after Godard et al. 2017)."""
+r"""Edge-aware smoothness ``L_smooth``, the paper's Eq. (6) (Sec. 3.1, after Godard et al. 2017)."""
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from sdjax._checks import Contract
 
 __all__ = ["smoothness_loss"]
 
 
-def smoothness_loss(disparity, image):
+def smoothness_loss(disparity: ArrayLike, image: ArrayLike) -> jax.Array:
     r"""``L_smooth = sum |grad D| . exp(-|grad I|)`` on mean-normalised disparity.
 
     First-order differences along x and y; the image gradient is the mean over channels
