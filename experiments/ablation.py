@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from sdjax.config import load_config
-from sdjax.evaluation.run import eval_depth, eval_pose
+from sdjax.jobs import eval_depth, eval_pose
 from sdjax.train import train
 
 #: name -> (loss terms, semantic encoder). L_img includes the mask M, as in the paper.

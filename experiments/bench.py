@@ -32,7 +32,7 @@ import numpy as np
 
 from sdjax.config import load_config
 from sdjax.data.pipeline import SyntheticSource
-from sdjax.evaluation.inference import jitted_depth, jitted_pose
+from sdjax.models.layers import resolve_impl
 from sdjax.train import create, make_train_step, shard
 
 
@@ -84,7 +84,7 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
         times.append(time.perf_counter() - t0)
     step_s = float(np.median(times))
     images = source.batch(0, 1)
-    depth_fn, pose_fn = jitted_depth(model), jitted_pose(model)
+    depth_fn, pose_fn = model.jitted_depth, model.jitted_pose
     x, s = images["images"][:, 1], images["semantics"][:, 1]
     jax.block_until_ready(depth_fn(state.params, x, s))
     jax.block_until_ready(pose_fn(state.params, images["images"]))
@@ -115,7 +115,9 @@ def main() -> None:
     peak = args.peak_gflops or (_cpu_peak_gflops() if device.platform == "cpu" else float("nan"))
     rows = [bench(cfg, b, args.steps, args.infer_runs, peak) for b in args.batch]
     where = f"{device.device_kind} ({device.platform}), {platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}"
-    print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s\n")
+    impl = resolve_impl(cfg.depth.conv_impl)
+    print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s; "
+          f"convolutions: {impl} (conv_impl={cfg.depth.conv_impl!r})\n")
     print("| batch | compile (s) | step (s) | snippets/s | GFLOP/step | GFLOP/s | of peak | depth infer (ms) | "
           "pose infer (ms) | peak memory (MB) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -125,7 +127,7 @@ def main() -> None:
               f"{r['infer_median_ms']:.1f} | {r['pose_median_ms']:.1f} | {r['peak_memory_mb']:.0f} |")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"device": where, "config": args.config, "set": args.set,
+        Path(args.json).write_text(json.dumps({"device": where, "config": args.config, "set": args.set, "conv_impl": impl,
                                                "peak_gflops": peak, "results": rows}, indent=2))
 
 

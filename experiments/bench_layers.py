@@ -89,7 +89,7 @@ def main() -> None:
     p.add_argument("--height", type=int, default=128)
     p.add_argument("--width", type=int, default=416)
     p.add_argument("--batch", type=int, default=12, help="images per call (default 12: 3 frames x 4 snippets)")
-    p.add_argument("--impl", nargs="+", default=["xla", "fast"], choices=L.IMPLS)
+    p.add_argument("--impl", nargs="+", default=["xla", "fast"], choices=[i for i in L.IMPLS if i != "auto"])
     p.add_argument("--runs", type=int, default=3, help="timed runs per measurement (default: 3)")
     p.add_argument("--json", help="write the results here")
     args = p.parse_args()

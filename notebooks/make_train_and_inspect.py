@@ -25,9 +25,9 @@ import numpy as np
 from sdjax import losses
 from sdjax.config import load_config
 from sdjax.data.pipeline import SyntheticSource
-from sdjax.data.semantics import colorize
+from sdjax.semantics import colorize
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
-from sdjax.data.synthetic.preview import depth_colour
+from sdjax.visual import depth_colour
 from sdjax.evaluation import evaluate_depth
 from sdjax.train import create, forward, make_train_step, shard
 
@@ -71,7 +71,7 @@ valid = gt > 0
 scaled = pred * np.median(gt[valid]) / np.median(pred[valid])
 
 frames = [drive.frame(i) for i in range(drive.length)]
-from sdjax.evaluation import predict_depths
+from sdjax.models import predict_depths
 preds = predict_depths(model, state.params, np.stack([f["rgb"] for f in frames]), np.stack([f["semantics"] for f in frames]))
 score = evaluate_depth(list(preds), [f["depth"] for f in frames], crop="none")
 print("held-out abs_rel", round(score["abs_rel"], 3), "| a1", round(score["a1"], 3))
@@ -84,7 +84,7 @@ plt.show()"""),
     new_markdown_cell("""## Masks and loss maps
 
 The paper's objective on this snippet with the predicted depth and poses: the semantic
-mismatch mask M (Eq. 7, per source), the auto-mask, which source each pixel's minimum
+mismatch mask M (Eq. 8, per source), the auto-mask, which source each pixel's minimum
 reprojection came from, and the per-pixel L_img and L_ss."""),
     new_code_cell("""total, terms, maps = losses.objective(
     batch["images"][0], [x[0] for x in depths], T_src_tgt[0], batch["semantics"][0], batch["K"][0],

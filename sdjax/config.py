@@ -1,9 +1,9 @@
-"""Training configuration: a frozen dataclass tree, loaded from ``experiments/configs``.
+"""Training configuration: a frozen dataclass tree, loaded from ``sdjax/configs``.
 
 A config file is a Python file that defines ``config`` (a ``TrainConfig``); variants
-import a base config and ``dataclasses.replace`` a few fields. ``--set key=value``
-overrides any field, nested ones with dots (``--set depth.width=0.5``,
-``--set loss.terms=img,smooth``); values are parsed with the field's type, and an unknown
+import a base config and ``dataclasses.replace`` a few fields. An override ``key=value``
+(``load_config``'s ``assignments``, the CLI's ``--set``) changes any field, nested ones with dots (``depth.width=0.5``,
+``loss.terms=img,smooth``); values are parsed with the field's type, and an unknown
 key or a bad value is an error that names the key, before anything compiles.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 from sdjax.losses.objective import ObjectiveConfig
 from sdjax.models.depth_net import MIN_SIZE, DepthNetConfig
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "experiments" / "configs"
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,8 +147,8 @@ def _parse(text: str, typ, key: str):
             parts = [p for p in text.split(",") if p]
             return tuple(_parse(p, inner, key) for p in parts)
     except ValueError:
-        raise ValueError(f"--set {key}={text}: expected a value of type {getattr(typ, '__name__', typ)}") from None
-    raise ValueError(f"--set {key}: fields of type {typ} cannot be set from the command line")
+        raise ValueError(f"config override {key}={text}: expected a value of type {getattr(typ, '__name__', typ)}") from None
+    raise ValueError(f"config override {key}: fields of type {typ} cannot be set by an override")
 
 
 def override(config, assignments: list[str]):
@@ -156,7 +156,7 @@ def override(config, assignments: list[str]):
     for item in assignments:
         key, sep, text = item.partition("=")
         if not sep:
-            raise ValueError(f"--set {item!r}: expected key=value")
+            raise ValueError(f"config override {item!r}: expected key=value")
         config = _set(config, key.strip().split("."), text.strip(), key.strip())
     return config
 
@@ -165,40 +165,42 @@ def _set(obj, path, text, full_key):
     fields = {f.name: f for f in dataclasses.fields(obj)}
     name = path[0]
     if name not in fields:
-        raise ValueError(f"--set {full_key}: unknown key {name!r}; known: {', '.join(sorted(fields))}")
+        raise ValueError(f"config override {full_key}: unknown key {name!r}; known: {', '.join(sorted(fields))}")
     current = getattr(obj, name)
     if len(path) > 1:
         if not dataclasses.is_dataclass(current):
-            raise ValueError(f"--set {full_key}: {name!r} has no sub-keys")
+            raise ValueError(f"config override {full_key}: {name!r} has no sub-keys")
         return dataclasses.replace(obj, **{name: _set(current, path[1:], text, full_key)})
     if dataclasses.is_dataclass(current):
-        raise ValueError(f"--set {full_key}: {name!r} is a group; set one of its keys, e.g. {name}.<key>")
+        raise ValueError(f"config override {full_key}: {name!r} is a group; set one of its keys, e.g. {name}.<key>")
     hints = typing.get_type_hints(type(obj))
     return dataclasses.replace(obj, **{name: _parse(text, hints[name], full_key)})
 
 
 def available_configs() -> list[str]:
+    """The config names shipped in ``sdjax/configs``."""
     return sorted(p.stem for p in CONFIG_DIR.glob("*.py") if not p.stem.startswith("_"))
 
 
 def load_config(name_or_file: str, assignments: list[str] = ()) -> TrainConfig:
-    """Loads ``experiments/configs/<name>.py`` (or a path to such a file) and applies
-    the ``--set`` assignments."""
+    """Loads ``sdjax/configs/<name>.py`` (or a path to such a file) and applies the
+    ``key=value`` overrides in ``assignments``."""
     path = Path(name_or_file)
     if path.suffix != ".py":
         path = CONFIG_DIR / f"{name_or_file}.py"
     if not path.is_file():
-        raise ValueError(f"--config {name_or_file}: no such config file ({path}); available: {', '.join(available_configs())}")
+        raise ValueError(f"config {name_or_file!r}: no such config file ({path}); available: {', '.join(available_configs())}")
     spec = importlib.util.spec_from_file_location(f"sdjax_config_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     config = getattr(module, "config", None)
     if not isinstance(config, TrainConfig):
-        raise ValueError(f"--config {path}: the file must define `config = TrainConfig(...)`")
+        raise ValueError(f"config {path}: the file must define `config = TrainConfig(...)`")
     return override(config, list(assignments))
 
 
 def to_dict(config) -> dict:
+    """The config as nested plain dicts (JSON-ready)."""
     return dataclasses.asdict(config)
 
 

@@ -1,1 +1,3 @@
-"""Data: the class table, an analytic test scene, and (later) the synthetic world and KITTI."""
+"""Data: image IO, the training-batch pipeline (stream, augmentation, sources, prefetch),
+KITTI's formats (``kitti``), the synthetic driving world (``synthetic``) and an analytic
+test scene (``analytic``)."""

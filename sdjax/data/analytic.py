@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdjax import geometry as G
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 
 
 @dataclasses.dataclass(frozen=True)

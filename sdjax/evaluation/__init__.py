@@ -1,11 +1,17 @@
-"""Evaluation: Eigen depth metrics, SfMLearner ATE and KITTI odometry errors, inference, figures."""
+"""Evaluation: pure metrics and figures over arrays, the paper's protocols.
 
-from sdjax.evaluation.depth import compute_errors, crop_mask, evaluate_depth
-from sdjax.evaluation.inference import predict_depths, predict_pair_poses
+Eigen depth metrics (``depth``), SfMLearner's snippet ATE, Sim(3)-aligned trajectory ATE
+and KITTI odometry errors (``pose``), and the pictures of results (``figures``). Nothing
+here loads a checkpoint or trains: ``sdjax.jobs.evaluate`` feeds these functions.
+"""
+
+from sdjax.evaluation.depth import compute_errors, crop_mask, evaluate_depth, range_statistics, scale_ratios
+from sdjax.evaluation.figures import depth_strip, trajectory_plot
 from sdjax.evaluation.pose import (align, ate_rmse, chain, evaluate_pose, kitti_errors, relative_poses, snippet_ate,
-                                   umeyama, write_kitti, write_tum)
+                                   translation_angles, umeyama, write_kitti, write_tum)
 
 __all__ = [
-    "align", "ate_rmse", "chain", "compute_errors", "crop_mask", "evaluate_depth", "evaluate_pose", "kitti_errors",
-    "predict_depths", "predict_pair_poses", "relative_poses", "snippet_ate", "umeyama", "write_kitti", "write_tum",
+    "align", "ate_rmse", "chain", "compute_errors", "crop_mask", "depth_strip", "evaluate_depth", "evaluate_pose",
+    "kitti_errors", "range_statistics", "relative_poses", "scale_ratios", "snippet_ate", "trajectory_plot",
+    "translation_angles", "umeyama", "write_kitti", "write_tum",
 ]

@@ -19,7 +19,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 #: Garg et al.'s crop (ECCV 2016) as fractions of the image: rows, then columns.
@@ -67,6 +67,38 @@ def resize_to(pred_depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return 1.0 / np.maximum(disp, 1e-6)
 
 
+def _valid(pred_depths, gt_depths, min_depth, max_depth, crop) -> list:
+    """``(index, gt, pred resized to it, evaluated mask)`` per image, float64."""
+    kept = []
+    for i, (pred, gt) in enumerate(zip(pred_depths, gt_depths)):
+        gt = np.asarray(gt, np.float64)
+        pred = resize_to(np.asarray(pred, np.float64), gt.shape)
+        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(*gt.shape, crop)
+        if not mask.any():
+            raise ValueError(f"evaluate_depth: image {i} has no ground truth in ({min_depth}, {max_depth}) m inside the crop")
+        kept.append((i, gt, pred, mask))
+    return kept
+
+
+def _ratios(kept, scaling: str) -> np.ndarray:
+    if scaling == "global":
+        all_gt = np.concatenate([gt[m] for _, gt, _, m in kept])
+        all_pred = np.concatenate([pred[m] for _, _, pred, m in kept])
+        return np.full(len(kept), np.median(all_gt) / np.median(all_pred))
+    if scaling == "none":
+        return np.ones(len(kept))
+    return np.array([np.median(gt[m]) / np.median(pred[m]) for _, gt, pred, m in kept])
+
+
+def scale_ratios(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth: float = 80.0, crop: str = "garg",
+                 scaling: str = "median") -> np.ndarray:
+    """The ``[N]`` factors ``evaluate_depth`` multiplies each prediction by (same arguments):
+    per-image ratios of medians, one ratio for the set, or ones."""
+    if scaling not in SCALINGS:
+        raise ValueError(f"scale_ratios: scaling must be one of {SCALINGS}, got {scaling!r}")
+    return _ratios(_valid(pred_depths, gt_depths, min_depth, max_depth, crop), scaling)
+
+
 def evaluate_depth(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth: float = 80.0,
                    crop: str = "garg", scaling: str = "median", semantics=None, dynamic=None) -> dict:
     """Scores predictions against ground truth, image by image.
@@ -94,21 +126,8 @@ def evaluate_depth(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth
     for name, extra in (("semantics", semantics), ("dynamic", dynamic)):
         if extra is not None and len(extra) != len(gt_depths):
             raise ValueError(f"evaluate_depth: {len(extra)} {name} maps for {len(gt_depths)} images")
-    kept = []
-    for i, (pred, gt) in enumerate(zip(pred_depths, gt_depths)):
-        gt = np.asarray(gt, np.float64)
-        pred = resize_to(np.asarray(pred, np.float64), gt.shape)
-        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(*gt.shape, crop)
-        if not mask.any():
-            raise ValueError(f"evaluate_depth: image {i} has no ground truth in ({min_depth}, {max_depth}) m inside the crop")
-        kept.append((i, gt, pred, mask))
-    ratios = np.array([np.median(gt[m]) / np.median(pred[m]) for _, gt, pred, m in kept])
-    if scaling == "global":
-        all_gt = np.concatenate([gt[m] for _, gt, _, m in kept])
-        all_pred = np.concatenate([pred[m] for _, _, pred, m in kept])
-        ratios = np.full(len(kept), np.median(all_gt) / np.median(all_pred))
-    elif scaling == "none":
-        ratios = np.ones(len(kept))
+    kept = _valid(pred_depths, gt_depths, min_depth, max_depth, crop)
+    ratios = _ratios(kept, scaling)
     per_image, pooled_gt, pooled_pred = [], [], []
     for (i, gt, pred, mask), r in zip(kept, ratios):
         scaled = np.clip(pred * r, min_depth, max_depth)

@@ -6,16 +6,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from matplotlib.figure import Figure
 
-from sdjax.data.synthetic.preview import depth_colour
-
-
-def _error_colour(error: np.ndarray, valid: np.ndarray, vmax: float = 0.3) -> np.ndarray:
-    import matplotlib
-
-    rgb = matplotlib.colormaps["inferno"](np.clip(error / vmax, 0, 1))[..., :3]
-    rgb[~valid] = 0.0
-    return (rgb * 255).astype(np.uint8)
+from sdjax.visual import depth_colour, error_colour, to_uint8, write_rgb
 
 
 def depth_strip(path, rows) -> Path:
@@ -38,23 +31,16 @@ def depth_strip(path, rows) -> Path:
         error = np.where(valid, np.abs(pred - gt) / np.maximum(gt, 1e-6), 0)
         gt_rgb = depth_colour(gt)
         gt_rgb[~valid] = 0
-        out.append(np.concatenate([(np.clip(image, 0, 1) * 255).astype(np.uint8), depth_colour(pred), gt_rgb,
-                                   _error_colour(error, valid)], axis=1))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(out, axis=0), cv2.COLOR_RGB2BGR))
-    return path
+        out.append(np.concatenate([to_uint8(image), depth_colour(pred), gt_rgb,
+                                   error_colour(error, valid)], axis=1))
+    return write_rgb(path, np.concatenate(out, axis=0))
 
 
 def trajectory_plot(path, trajectories: dict[str, np.ndarray], *, title: str = "") -> Path:
     """Writes a top view (x right, z forward: KITTI's ground plane) of named ``[N, 4, 4]``
     camera-to-world trajectories; the first is drawn as the reference."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
+    fig = Figure(figsize=(6, 6), dpi=110)
+    ax = fig.subplots()
     for k, (name, T) in enumerate(trajectories.items()):
         xyz = np.asarray(T)[:, :3, 3]
         ax.plot(xyz[:, 0], xyz[:, 2], "k--" if k == 0 else "-", lw=1.5, label=name)
@@ -69,5 +55,4 @@ def trajectory_plot(path, trajectories: dict[str, np.ndarray], *, title: str = "
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
     return path

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import jax
 import numpy as np
+
+from sdjax.geometry.se3 import _matrix_to_quaternion
 
 LENGTHS = (100, 200, 300, 400, 500, 600, 700, 800)  # KITTI odometry segment lengths (m)
 ALIGNMENTS = ("sim3", "se3", "none")
@@ -174,9 +177,8 @@ def write_kitti(path, T_w_c: np.ndarray) -> Path:
 
 def _quaternion_xyzw(R: np.ndarray) -> np.ndarray:
     """A rotation matrix as a unit quaternion ``(qx, qy, qz, qw)``, ``qw >= 0``."""
-    from sdjax.geometry.se3 import _matrix_to_quaternion
-
-    q = np.asarray(_matrix_to_quaternion(np.asarray(R, np.float64)))
+    with jax.enable_x64(True):  # the file holds float64 poses
+        q = np.asarray(_matrix_to_quaternion(np.asarray(R, np.float64)))
     return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
 
 

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 from sdjax.models.layers import IMPLS, Conv, ConvTranspose
 
 ENCODER_WIDTHS = (32, 64, 128, 256, 512, 512, 512)
@@ -65,9 +65,10 @@ class DepthNetConfig:
     # frame the scale starts near the truth.
     init_depth: float = 10.0
     # How convolutions are computed: "fast" (sdjax.models.layers: phase-decomposed
-    # transposed convolutions, GEMM weight gradients) or "xla" (Flax's plain layers, the
-    # reference). The same function to float rounding; parameters are shared.
-    conv_impl: str = "fast"
+    # transposed convolutions, GEMM weight gradients, for XLA:CPU), "xla" (Flax's plain
+    # layers: cuDNN on GPU) or "auto" (fast on CPU, xla elsewhere). The same function to
+    # float rounding; parameters are shared, so a checkpoint restores under any of them.
+    conv_impl: str = "auto"
 
     def __post_init__(self):
         if self.width <= 0:
@@ -98,7 +99,7 @@ class DepthNetConfig:
         return tuple(max(1, int(round(w * self.width))) for w in widths)
 
 
-def _conv(cin, cout, k, stride, rngs, impl="fast"):
+def _conv(cin, cout, k, stride, rngs, impl="auto"):
     p = (k - 1) // 2
     return Conv(cin, cout, (k, k), strides=(stride, stride), padding=((p, p), (p, p)), impl=impl, rngs=rngs)
 

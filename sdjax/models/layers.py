@@ -41,9 +41,10 @@ import jax.numpy as jnp
 from flax import nnx
 from jax import lax
 
-__all__ = ["Conv", "ConvTranspose", "IMPLS", "conv", "conv_transpose"]
+__all__ = ["Conv", "ConvTranspose", "IMPLS", "conv", "conv_transpose", "resolve_impl"]
 
-IMPLS = ("fast", "xla")
+#: The convolution implementations; "auto" picks one for the default backend.
+IMPLS = ("auto", "fast", "xla")
 _DN = ("NHWC", "HWIO", "NHWC")
 #: Feature maps with at most this many output pixels go through im2col + one GEMM.
 _SMALL_PIXELS = 32
@@ -248,6 +249,17 @@ def _same_transpose_pad(k: int, s: int) -> int:
     return k - 1 if s > k - 1 else -(-(k + s - 2) // 2)
 
 
+def resolve_impl(impl: str) -> str:
+    """``"auto"`` -> ``"fast"`` on CPU (XLA:CPU's own transposed convolutions and weight
+    gradients are slow, see ``experiments/bench_layers.py``) and ``"xla"`` elsewhere
+    (cuDNN and the TPU compiler run the plain convolutions best); others unchanged."""
+    if impl not in IMPLS:
+        raise ValueError(f"convolution implementation: expected one of {IMPLS}, got {impl!r}")
+    if impl == "auto":
+        return "fast" if jax.default_backend() == "cpu" else "xla"
+    return impl
+
+
 class _Switchable:
     """The ``impl`` switch shared by ``Conv`` and ``ConvTranspose``: Flax's own call for
     ``"xla"``, else ``_fast(x, kernel)`` on the dtype-promoted operands, plus the bias."""
@@ -255,7 +267,7 @@ class _Switchable:
     def _set_impl(self, impl: str):
         if impl not in IMPLS:
             raise ValueError(f"{type(self).__name__}: argument `impl` must be one of {IMPLS}, got {impl!r}")
-        self.impl = impl
+        self.impl = resolve_impl(impl)
 
     def __call__(self, x):
         if self.impl == "xla":
@@ -270,7 +282,7 @@ class Conv(_Switchable, nnx.Conv):
     """``nnx.Conv`` (2-D, NHWC, explicit or "SAME" padding, no dilation or groups) computed
     by ``conv`` (``impl="fast"``) or by Flax itself (``impl="xla"``)."""
 
-    def __init__(self, *args, impl: str = "fast", **kwargs):
+    def __init__(self, *args, impl: str = "auto", **kwargs):
         super().__init__(*args, **kwargs)
         self._set_impl(impl)
 
@@ -285,7 +297,7 @@ class ConvTranspose(_Switchable, nnx.ConvTranspose):
     """``nnx.ConvTranspose`` with ``padding="SAME"`` computed by ``conv_transpose``
     (``impl="fast"``) or by Flax itself (``impl="xla"``)."""
 
-    def __init__(self, *args, impl: str = "fast", **kwargs):
+    def __init__(self, *args, impl: str = "auto", **kwargs):
         super().__init__(*args, **kwargs)
         if self.padding != "SAME":
             raise ValueError(f"ConvTranspose: only padding='SAME' is implemented, got {self.padding!r}")

@@ -1,11 +1,12 @@
 """Training: the state pytree, the pure jitted step, Orbax checkpoints and the loop."""
 
-from sdjax.train.checkpoint import Checkpoints
-from sdjax.train.loop import Interrupted, predict_depth, train
-from sdjax.train.state import Model, TrainState, create
-from sdjax.train.step import NonFiniteError, check_finite, forward, make_train_step, mesh, shard, train_step
+from sdjax.train.checkpoint import Checkpoints, load_trained
+from sdjax.train.loop import Interrupted, train
+from sdjax.train.state import TrainState, create, make_optimizer
+from sdjax.train.step import (NonFiniteError, check_finite, forward, make_train_step, mesh, replicate, shard,
+                              shard_batch, train_step)
 
 __all__ = [
-    "Checkpoints", "Interrupted", "Model", "NonFiniteError", "TrainState", "check_finite", "create", "forward",
-    "make_train_step", "mesh", "predict_depth", "shard", "train", "train_step",
+    "Checkpoints", "Interrupted", "NonFiniteError", "TrainState", "check_finite", "create", "forward", "load_trained",
+    "make_optimizer", "make_train_step", "mesh", "replicate", "shard", "shard_batch", "train", "train_step",
 ]

@@ -17,8 +17,10 @@ from pathlib import Path
 import jax
 import orbax.checkpoint as ocp
 
-from sdjax.config import TrainConfig, to_dict
-from sdjax.train.state import TrainState
+from sdjax.config import TrainConfig, from_dict, to_dict
+from sdjax.errors import ArgumentError
+from sdjax.models import Model
+from sdjax.train.state import TrainState, create
 
 
 class Checkpoints:
@@ -68,39 +70,36 @@ def _restore(manager, step: int, like: TrainState) -> tuple[TrainState, dict]:
     return out["state"], out["meta"]
 
 
-def load_trained(path):
-    """The model, parameters, config and step of the newest checkpoint under ``path``
+def load_trained(checkpoint: str | Path) -> tuple[Model, dict, TrainConfig, int]:
+    """The model, parameters, config and step of the newest checkpoint under ``checkpoint``
     (a training workdir or its ``checkpoints`` folder), for inference.
 
     The config comes from the checkpoint itself, so any architecture restores. A path that
     does not exist, holds no checkpoint, or holds something other than an sdjax run is a
     ``ValueError`` saying which.
     """
-    from sdjax.config import from_dict
-    from sdjax.train.state import create
-
-    path = Path(path)
+    path = Path(checkpoint)
     if not path.exists():
-        raise ValueError(f"--checkpoint {path}: no such directory")
+        raise ArgumentError("{checkpoint}: no such directory", checkpoint=path)
     directory = path / "checkpoints" if (path / "checkpoints").is_dir() else path
     manager = ocp.CheckpointManager(directory.resolve(), options=ocp.CheckpointManagerOptions(create=False))
     try:
         steps = sorted(manager.all_steps())
         if not steps:
-            raise ValueError(f"--checkpoint {path}: holds no checkpoint (expected a training workdir or its "
-                             "checkpoints/ folder, as written by `sdjax train`)")
+            raise ArgumentError("{checkpoint}: holds no checkpoint (expected a training workdir or its "
+                                "checkpoints/ folder, as written by `sdjax train`)", checkpoint=path)
         try:
             meta = manager.restore(steps[-1], args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
             config = from_dict(meta["config"])
         except Exception as e:  # noqa: BLE001 - anything unreadable here is "not ours"
-            raise ValueError(f"--checkpoint {path}: step {steps[-1]} is not an sdjax checkpoint (no readable config: "
-                             f"{type(e).__name__}: {str(e)[:200]})") from None
+            raise ArgumentError(f"{{checkpoint}}: step {steps[-1]} is not an sdjax checkpoint (no readable config: "
+                                f"{type(e).__name__}: {str(e)[:200]})", checkpoint=path) from None
         model, like = create(config)
         try:
             state, _ = _restore(manager, steps[-1], like)
         except Exception as e:  # noqa: BLE001
-            raise ValueError(f"--checkpoint {path}: step {steps[-1]} does not hold the model its config describes "
-                             f"({type(e).__name__}: {str(e)[:300]})") from None
+            raise ArgumentError(f"{{checkpoint}}: step {steps[-1]} does not hold the model its config describes "
+                                f"({type(e).__name__}: {str(e)[:300]})", checkpoint=path) from None
     finally:
         manager.close()
     return model, state.params, config, int(steps[-1])

@@ -11,8 +11,11 @@
 * ``<workdir>/skipped.json``: with ``data.on_error="skip"``, the snippets skipped as
   unreadable and why (their count is also in the returned metrics and printed).
 
-A non-finite loss or gradient norm stops the run with ``NonFiniteError`` naming the step
-and the terms; the last good checkpoint stays. Ctrl-C (SIGINT) finishes the current step,
+The step runs ahead of the host: metrics stay on the device until the loop logs, saves a
+checkpoint or writes a picture. A non-finite loss or gradient norm is caught on the device
+(that update is not applied) and stops the run at the next such look with
+``NonFiniteError`` naming the step and the terms; no checkpoint is written after it, so
+the last good one stays. Ctrl-C (SIGINT) finishes the current step,
 saves a checkpoint and exits.
 """
 
@@ -24,27 +27,22 @@ import signal
 import time
 from pathlib import Path
 
-import cv2
 import jax
 import numpy as np
+from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
 from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.train.checkpoint import Checkpoints
-from sdjax.train.state import Model, create
-from sdjax.train.step import check_finite, make_train_step, mesh, process_rows, shard
+from sdjax.models import predict_depths
+from sdjax.train.state import create
+from sdjax.train.step import check_finite, make_train_step, mesh, process_rows, replicate, shard_batch
+from sdjax.visual import depth_colour, to_uint8, write_rgb
 
 
 class Interrupted(KeyboardInterrupt):
     """Training stopped by SIGINT after saving a checkpoint."""
-
-
-def predict_depth(model: Model, params, images, semantics):
-    """``[N, H, W, 3]`` images and ``[N, H, W]`` labels -> ``[N, H, W]`` predicted depth."""
-    from sdjax.evaluation.inference import predict_depths
-
-    return predict_depths(model, params, images, semantics, batch_size=max(1, len(images)))
 
 
 def _check_resumable(saved: dict, config: TrainConfig, where: Path) -> None:
@@ -54,7 +52,7 @@ def _check_resumable(saved: dict, config: TrainConfig, where: Path) -> None:
         if getattr(old, name) != getattr(config, name):
             raise ValueError(
                 f"{where}: holds a run with a different `{name}` ({getattr(old, name)!r}); this config has "
-                f"{getattr(config, name)!r}. Use another --workdir, or the same config."
+                f"{getattr(config, name)!r}. Use another workdir, or the same config."
             )
 
 
@@ -67,11 +65,35 @@ def _rewrite_metrics(path: Path, upto: int) -> None:
 
 
 def _depth_picture(path: Path, image: np.ndarray, depth: np.ndarray) -> None:
-    from sdjax.data.synthetic.preview import depth_colour
+    write_rgb(path, np.concatenate([to_uint8(image), depth_colour(depth)], axis=0))
 
-    top = (np.clip(image, 0, 1) * 255).astype(np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.cvtColor(np.concatenate([top, depth_colour(depth)], axis=0), cv2.COLOR_RGB2BGR))
+
+class _Pending:
+    """The metrics of the steps since the loop last looked, left on the device.
+
+    At most ``ahead`` steps are in flight: adding one waits (without fetching anything)
+    for the step ``ahead`` back, so the host never queues more batches than that.
+    """
+
+    def __init__(self, ahead: int = 2):
+        self.steps: list[tuple[int, dict]] = []
+        self.ahead = ahead
+
+    def add(self, step: int, metrics: dict) -> None:
+        self.steps.append((step, metrics))
+        if len(self.steps) > self.ahead:
+            jax.block_until_ready(self.steps[-1 - self.ahead][1]["finite"])
+
+    def check(self) -> dict:
+        """The last step's metrics as floats, after one fetch of every pending step's
+        ``finite`` flag; ``NonFiniteError`` names the first bad step and its terms."""
+        flags = jax.device_get([metrics["finite"] for _, metrics in self.steps])
+        steps, self.steps = self.steps, []
+        for (step, metrics), ok in zip(steps, flags):
+            if not ok:
+                check_finite(metrics, step)  # raises, with that step's terms
+        step, metrics = steps[-1]
+        return check_finite(metrics, step)
 
 
 def _report_skipped(source, workdir: Path, last: dict) -> None:
@@ -103,8 +125,6 @@ def _sigint_flag():
 
 def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = True, source=None) -> dict:
     """Trains (or resumes) ``config`` in ``workdir``; returns the last logged metrics."""
-    from tensorboardX import SummaryWriter
-
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     (workdir / "config.json").write_text(json.dumps(to_dict(config), indent=2))
@@ -119,6 +139,7 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
     metrics_path = workdir / "metrics.jsonl"
     _rewrite_metrics(metrics_path, start)
     m = mesh()
+    state = replicate(state, m)  # placed once; the jitted step keeps it where it is
     step_fn = make_train_step(model)
     picture = source.batch(2**40, 1)  # a fixed snippet, from a step no run reaches
     writer = SummaryWriter(str(workdir / "tensorboard"), purge_step=start + 1 if start else None)
@@ -128,16 +149,22 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
                dynamic_ncols=True)
     rows = process_rows(config.batch_size) if jax.process_count() > 1 else None
     batches = Prefetcher(source, range(start, config.steps), config.batch_size, depth=config.data.prefetch, rows=rows)
+    pending = _Pending()
     try:
         with _sigint_flag() as sigint, metrics_path.open("a") as log:
             for k, host_batch in batches:
-                state, batch = shard(state, host_batch, m)
-                state, metrics = step_fn(state, batch)
-                values = check_finite(metrics, k + 1)
+                state, metrics = step_fn(state, shard_batch(host_batch, m))
                 step = k + 1
+                pending.add(step, metrics)
                 n_last += 1
                 bar.update(1)
-                if step % config.log_every == 0 or step == config.steps:
+                log_now = step % config.log_every == 0 or step == config.steps
+                image_now = step % config.image_every == 0 or step == config.steps
+                save_now = step % config.checkpoint_every == 0
+                if not (log_now or image_now or save_now or sigint["stop"]):
+                    continue
+                values = pending.check()  # the one host sync: raises at the first non-finite step
+                if log_now:
                     now = time.perf_counter()
                     values["steps_per_s"] = n_last / max(now - t_last, 1e-9)
                     t_last, n_last = now, 0
@@ -147,11 +174,11 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
                     for name, v in values.items():
                         writer.add_scalar(f"train/{name}", v, step)
                     bar.set_postfix(loss=f"{values['loss']:.4f}", sps=f"{values['steps_per_s']:.2f}")
-                if step % config.image_every == 0 or step == config.steps:
-                    depth = np.asarray(predict_depth(model, state.params, picture["images"][:, 1],
-                                                     picture["semantics"][:, 1]))[0]
+                if image_now:
+                    depth = predict_depths(model, state.params, picture["images"][:, 1], picture["semantics"][:, 1],
+                                           batch_size=1)[0]
                     _depth_picture(workdir / "images" / f"depth_{step:07d}.png", picture["images"][0, 1], depth)
-                if step % config.checkpoint_every == 0:
+                if save_now:
                     ckpt.save(state)
                 if sigint["stop"]:
                     ckpt.save(state, force=True)

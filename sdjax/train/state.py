@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import flax.struct
 import jax
 import jax.numpy as jnp
 import optax
-from flax import nnx
 
 from sdjax.config import TrainConfig
-from sdjax.models import DepthNet, PoseNet
+from sdjax.models import Model, init_model
 
 
 @flax.struct.dataclass
@@ -32,23 +30,8 @@ class TrainState:
     key: jax.Array
 
 
-@dataclasses.dataclass(frozen=True)
-class Model:
-    """The static half of the networks (NNX graph definitions) and the optimizer."""
-
-    depth_graph: Any
-    pose_graph: Any
-    optimizer: optax.GradientTransformation
-    config: TrainConfig
-
-    def depth_net(self, params) -> DepthNet:
-        return nnx.merge(self.depth_graph, params["depth"])
-
-    def pose_net(self, params) -> PoseNet:
-        return nnx.merge(self.pose_graph, params["pose"])
-
-
 def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
+    """Adam with the config's betas, at a constant or cosine-decayed learning rate."""
     lr = config.lr
     if config.lr_schedule == "cosine":
         lr = optax.cosine_decay_schedule(config.lr, config.steps)
@@ -56,16 +39,8 @@ def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
 
 
 def create(config: TrainConfig) -> tuple[Model, TrainState]:
-    """Initialises both networks (seeded by ``config.seed``) and the optimizer."""
-    rngs = nnx.Rngs(config.seed)
-    depth = DepthNet(config.depth, rngs=rngs)
-    pose = PoseNet(config.pose_width, translation_scale=config.pose_translation_scale,
-                   rotation_scale=config.pose_rotation_scale, zero_init=config.pose_zero_init,
-                   centred_inputs=config.pose_centred_inputs, rngs=rngs)
-    depth_graph, depth_params = nnx.split(depth, nnx.Param)
-    pose_graph, pose_params = nnx.split(pose, nnx.Param)
-    params = {"depth": depth_params, "pose": pose_params}
-    optimizer = make_optimizer(config)
-    state = TrainState(params=params, opt_state=optimizer.init(params), step=jnp.zeros((), jnp.int32),
+    """Initialises both networks (seeded by ``config.seed``) and the optimizer state."""
+    model, params = init_model(config)
+    state = TrainState(params=params, opt_state=make_optimizer(config).init(params), step=jnp.zeros((), jnp.int32),
                        key=jax.random.key_data(jax.random.key(config.seed + 1)))
-    return Model(depth_graph, pose_graph, optimizer, config), state
+    return model, state

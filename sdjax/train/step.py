@@ -17,21 +17,12 @@ from jax.sharding import NamedSharding, PartitionSpec
 
 from sdjax import geometry as G
 from sdjax import losses
-from sdjax.models import poses_to_T_src_tgt
-from sdjax.train.state import Model, TrainState
+from sdjax.models import Model, predict_disparities, predict_poses
+from sdjax.train.state import TrainState, make_optimizer
 
 
 class NonFiniteError(FloatingPointError):
     """A training step produced a non-finite loss or gradient norm."""
-
-
-def predict_disparities(model: Model, params, images, semantics):
-    """The depth network on ``[N, H, W, 3]`` images with ``[N, H, W]`` integer labels
-    (one-hot encoded here; ignored by the RGB-only network): 4 disparity maps."""
-    onehot = None
-    if model.config.depth.semantic_encoder:
-        onehot = jax.nn.one_hot(semantics, model.config.depth.num_classes, dtype=images.dtype)
-    return model.depth_net(params)(images, onehot)
 
 
 def forward(model: Model, params, batch):
@@ -45,9 +36,7 @@ def forward(model: Model, params, batch):
     B, F, H, W, _ = images.shape
     disps = predict_disparities(model, params, images.reshape(B * F, H, W, 3), batch["semantics"].reshape(B * F, H, W))
     depths = [(1.0 / d).reshape(B, F, *d.shape[1:]) for d in disps]
-    stacked = jnp.transpose(images, (0, 2, 3, 1, 4)).reshape(B, H, W, F * 3)
-    T_src_tgt = poses_to_T_src_tgt(model.pose_net(params)(stacked))
-    return depths, T_src_tgt
+    return depths, predict_poses(model, params, images)
 
 
 def diagnostics(depth, T_src_tgt, depth_range: tuple[float, float]) -> dict:
@@ -92,19 +81,32 @@ def _loss(params, model: Model, batch, key, step=None):
     return jnp.mean(total), aux
 
 
-def train_step(model: Model, state: TrainState, batch) -> tuple[TrainState, dict]:
-    """One Adam step on the paper's objective. Pure; jit it with ``make_train_step``."""
+def train_step(model: Model, optimizer: optax.GradientTransformation, state: TrainState,
+               batch: dict) -> tuple[TrainState, dict]:
+    """One Adam step on the paper's objective. Pure; jit it with ``make_train_step``.
+
+    A step whose loss or gradient norm is not finite is not applied: the parameters and
+    the optimizer state stay as they were (``step`` still counts it) and
+    ``metrics["finite"]`` is False, so the loop can stop the run at its next look at the
+    metrics without a host sync in every step.
+    """
     key = jax.random.fold_in(jax.random.wrap_key_data(state.key), state.step)
     (loss, aux), grads = jax.value_and_grad(_loss, has_aux=True)(state.params, model, batch, key, state.step)
-    updates, opt_state = model.optimizer.update(grads, state.opt_state, state.params)
+    grad_norm = optax.tree.norm(grads)
+    updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
-    metrics = {"loss": loss, "grad_norm": optax.tree.norm(grads), **aux}
-    return state.replace(params=params, opt_state=opt_state, step=state.step + 1), metrics
+    finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
+    keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(finite, n, o), new, old)  # noqa: E731
+    metrics = {"loss": loss, "grad_norm": grad_norm, "finite": finite, **aux}
+    return state.replace(params=keep(params, state.params), opt_state=keep(opt_state, state.opt_state),
+                         step=state.step + 1), metrics
 
 
-def make_train_step(model: Model):
-    """``train_step`` bound to ``model``, jitted, the state's buffers donated."""
-    return jax.jit(functools.partial(train_step, model), donate_argnums=0)
+def make_train_step(model: Model, optimizer: optax.GradientTransformation | None = None):
+    """``train_step`` bound to ``model`` and ``optimizer`` (default: the config's,
+    ``make_optimizer(model.config)``), jitted, the state's buffers donated."""
+    optimizer = make_optimizer(model.config) if optimizer is None else optimizer
+    return jax.jit(functools.partial(train_step, model, optimizer), donate_argnums=0)
 
 
 def mesh():
@@ -122,8 +124,13 @@ def process_rows(batch_size: int) -> tuple[int, int]:
     return jax.process_index() * per, (jax.process_index() + 1) * per
 
 
-def shard(state: TrainState, batch: dict, m=None):
-    """Places the state replicated and the batch split along its first axis over ``m``.
+def replicate(state: TrainState, m=None) -> TrainState:
+    """Places the state replicated over ``m`` (once per run: the step keeps it there)."""
+    return jax.device_put(state, NamedSharding(m or mesh(), PartitionSpec()))
+
+
+def shard_batch(batch: dict, m=None) -> dict:
+    """Places the batch split along its first axis over ``m``.
 
     With one process ``batch`` is the global batch. With several (multi-host, after
     ``jax.distributed.initialize()``), ``batch`` is this process's rows of it
@@ -131,23 +138,26 @@ def shard(state: TrainState, batch: dict, m=None):
     of it.
     """
     m = m or mesh()
-    replicated = NamedSharding(m, PartitionSpec())
     data = NamedSharding(m, PartitionSpec("data"))
     n = m.devices.size
     B = batch["images"].shape[0] * jax.process_count()
     if B % n:
         raise ValueError(f"batch_size {B} must be divisible by the number of devices ({n})")
     if jax.process_count() > 1:
-        return jax.device_put(state, replicated), {
-            k: jax.make_array_from_process_local_data(data, np.asarray(v)) for k, v in batch.items()
-        }
-    return jax.device_put(state, replicated), jax.device_put(batch, data)
+        return {k: jax.make_array_from_process_local_data(data, np.asarray(v)) for k, v in batch.items()}
+    return jax.device_put(batch, data)
+
+
+def shard(state: TrainState, batch: dict, m=None) -> tuple[TrainState, dict]:
+    """``(replicate(state, m), shard_batch(batch, m))``: both placed for the step."""
+    m = m or mesh()
+    return replicate(state, m), shard_batch(batch, m)
 
 
 def check_finite(metrics: dict, step: int) -> dict:
-    """Fetches the metrics; raises ``NonFiniteError`` naming the step and the terms if the
-    loss or the gradient norm is not finite."""
-    values = {k: float(np.asarray(v)) for k, v in jax.device_get(metrics).items()}
+    """Fetches one step's metrics to the host as floats; raises ``NonFiniteError`` naming
+    the step and the terms if the loss or the gradient norm is not finite."""
+    values = {k: float(np.asarray(v)) for k, v in jax.device_get(metrics).items() if k != "finite"}
     if not (np.isfinite(values["loss"]) and np.isfinite(values["grad_norm"])):
         terms = ", ".join(f"{k}={v:.4g}" for k, v in sorted(values.items()))
         raise NonFiniteError(f"non-finite loss or gradient at step {step}: {terms}")

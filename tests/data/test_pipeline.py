@@ -7,7 +7,7 @@ import pytest
 
 from sdjax import geometry as G
 from sdjax.data import pipeline as P
-from sdjax.data.kitti import DataError, KittiRaw, read_split
+from sdjax.data.kitti import DataError, KittiRaw, open_layout, read_split
 from sdjax.data.synthetic.dataset import SyntheticDrive
 from sdjax.data.synthetic.renderer import kitti_intrinsics
 from tests.data.conftest import FRAMES, H, W
@@ -209,6 +209,6 @@ def test_config_errors_name_the_field(kitti_export):
     config = load_config("kitti_odom", [f"data.root={kitti_export[0]}", "height=48", "width=160",
                                         f"data.split={kitti_export[0] / 'splits' / 'synthetic_odom'}"])
     src = P.make_source(config)
-    assert isinstance(src.layout, P.open_layout(kitti_export[0], "odometry").__class__) and len(src) == 5
+    assert isinstance(src.layout, open_layout(kitti_export[0], "odometry").__class__) and len(src) == 5
     with pytest.raises(DataError, match=r"KITTI root folder not found"):
         P.make_source(dataclasses.replace(config, data=dataclasses.replace(config.data, root="/nonexistent")))

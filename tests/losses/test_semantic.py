@@ -10,7 +10,7 @@ import pytest
 from sdjax import geometry as G
 from sdjax import losses as L
 from sdjax import sampling
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 from tests.losses import scenes
 
 

@@ -95,3 +95,14 @@ def test_depth_network_fast_equals_xla_values_and_gradients():
     assert len(flat_f) == len(flat_p) > 40
     for a, b in zip(flat_f, flat_p):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(b))))
+
+
+def test_auto_picks_the_fast_layers_on_cpu_and_xla_elsewhere(monkeypatch):
+    assert DepthNetConfig().conv_impl == "auto"
+    assert L.resolve_impl("auto") == ("fast" if jax.default_backend() == "cpu" else "xla")
+    assert L.Conv(3, 4, (3, 3), rngs=nnx.Rngs(0)).impl == L.resolve_impl("auto")
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert L.resolve_impl("auto") == "xla" and L.resolve_impl("fast") == "fast"
+    assert L.ConvTranspose(3, 4, (3, 3), strides=(2, 2), padding="SAME", rngs=nnx.Rngs(0)).impl == "xla"
+    with pytest.raises(ValueError, match="expected one of"):
+        L.resolve_impl("cudnn")

@@ -6,7 +6,8 @@ import numpy as np
 
 from sdjax.data.pipeline import SyntheticSource
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
-from sdjax.train import create, make_train_step, predict_depth, shard
+from sdjax.models import predict_depths
+from sdjax.train import create, make_train_step, shard
 from tests.train.tiny import TINY
 
 STEPS = 300
@@ -17,7 +18,7 @@ def _abs_rel(model, params, frames):
     """Eigen abs-rel with per-image median scaling on held-out frames (sky excluded)."""
     images = np.stack([f["rgb"] for f in frames])
     semantics = np.stack([f["semantics"] for f in frames])
-    pred = np.asarray(predict_depth(model, params, images, semantics))
+    pred = predict_depths(model, params, images, semantics, batch_size=len(images))
     scores = []
     for p, f in zip(pred, frames):
         m = (f["depth"] > 1e-3) & (f["depth"] < 80)

@@ -30,8 +30,9 @@ def test_one_step_runs_changes_params_and_reports_finite_metrics():
     _, state = create(TINY)
     before = jax.tree.map(np.array, state.params)
     state, metrics = step(*shard(state, source.batch(0, TINY.batch_size)))
+    assert bool(metrics["finite"])
     values = check_finite(metrics, 1)
-    assert int(state.step) == 1
+    assert int(state.step) == 1 and "finite" not in values
     for name in ("loss", "img", "ss", "ss_exact", "3d", "road", "road_exact", "smooth", "grad_norm", "depth_mean",
                  "depth_floor", "depth_ceiling", "pose_axis_angle", "pose_sideways", "automask"):
         assert np.isfinite(values[name]), name
@@ -68,7 +69,12 @@ def test_nan_guard_fires_on_a_poisoned_batch():
     batch = source.batch(0, TINY.batch_size)
     batch["images"] = batch["images"].copy()
     batch["images"][0, 1, 5, 5] = np.nan
+    before = jax.tree.map(np.array, (state.params, state.opt_state))
     state, metrics = step(*shard(state, batch))
+    # Caught on the device: the update is not applied, the flag says so.
+    assert not bool(metrics["finite"]) and int(state.step) == 1
+    kept = jax.tree.map(lambda a, b: np.array_equal(a, np.asarray(b)), before, (state.params, state.opt_state))
+    assert all(jax.tree.leaves(kept))
     with pytest.raises(NonFiniteError, match=r"at step 7: .*loss=nan"):
         check_finite(metrics, 7)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdjax.data.kitti.errors import DataError
+from sdjax.data.errors import DataError
 
 #: Camera numbers of the split files' sides: ``l`` is the left colour camera, ``r`` the right.
 SIDE_CAMERA = {"l": 2, "r": 3}

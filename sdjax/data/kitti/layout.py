@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sdjax.data.kitti.calib import SIDE_CAMERA, Calibration, odometry_calibration, raw_calibration
-from sdjax.data.kitti.errors import DataError
+from sdjax.data.errors import DataError
 
 IMAGE_EXTENSIONS = (".png", ".jpg")
 

@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterable
 
-from sdjax.data.kitti.errors import DataError
+from sdjax.data.errors import DataError
 
 
 @dataclasses.dataclass(frozen=True)

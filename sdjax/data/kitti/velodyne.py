@@ -22,9 +22,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from sdjax.data.kitti.calib import Calibration
-from sdjax.data.kitti.errors import DataError
+from sdjax.data.kitti.layout import KittiRaw
+from sdjax.data.errors import DataError
 
 DEPTHS = ("lidar_x", "camera_z")
 PIXELS = ("kitti", "centre")
@@ -88,10 +90,6 @@ def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str =
 
     Uses camera 2 for every line, as monodepth2 does for the Eigen split.
     """
-    from tqdm.auto import tqdm
-
-    from sdjax.data.kitti.layout import KittiRaw
-
     if not isinstance(layout, KittiRaw):
         raise ValueError("export-gt: LiDAR ground truth needs the KITTI raw layout (velodyne_points)")
     maps = []

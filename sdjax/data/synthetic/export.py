@@ -28,6 +28,7 @@ from pathlib import Path
 import cv2
 import jax.numpy as jnp
 import numpy as np
+from tqdm.auto import tqdm
 
 from sdjax.data.synthetic import renderer as R
 from sdjax.data.synthetic.dataset import SyntheticDrive
@@ -201,8 +202,6 @@ def export(out, *, drives: int, frames: int, height: int, width: int, seed: int,
 
     Returns a summary: the drive folders, the sequence folders, and the split files.
     """
-    from tqdm.auto import tqdm
-
     out = Path(out)
     total = drives * frames * (2 if odometry else 1)
     summary = {"raw": [], "odometry": [], "splits": {}}

@@ -11,7 +11,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 
 #: Which class a confused blob turns into.
 CONFUSIONS = {

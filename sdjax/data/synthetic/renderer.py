@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sdjax import geometry as G
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 from sdjax.data.synthetic import world as W
 
 #: Depth written for sky pixels (no surface): like KITTI's ground truth, 0 means "none".

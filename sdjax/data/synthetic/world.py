@@ -18,7 +18,8 @@ from importlib import resources
 
 import numpy as np
 
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
+from sdjax.data.kitti.layout import read_poses
 
 # Materials (what the renderer's texture function switches on).
 MAT_ASPHALT, MAT_KERB, MAT_SIDEWALK, MAT_TERRAIN = 0, 1, 2, 3
@@ -100,8 +101,6 @@ class World:
 
 def load_kitti_poses(name: str) -> np.ndarray:
     """``[N, 4, 4]`` camera-to-world poses of a KITTI odometry sequence in package data."""
-    from sdjax.data.kitti.layout import read_poses
-
     path = resources.files("sdjax.data.trajectories").joinpath(f"{name}.txt")
     if not path.is_file():
         raise ValueError(f"trajectory 'kitti:{name}': no such sequence in package data (have 04, 09, 10)")

@@ -8,7 +8,7 @@ import pytest
 
 from sdjax import geometry as G
 from sdjax import sampling
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 from sdjax.data.synthetic.dataset import SPLIT_SEEDS, SplitSpec, SyntheticDrive, make_split
 from sdjax.data.synthetic.noise import noisy_semantics
 from sdjax.data.synthetic.world import WorldConfig, make_world

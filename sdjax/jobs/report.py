@@ -15,25 +15,27 @@ import platform
 import time
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+from matplotlib.figure import Figure
 
+from sdjax import geometry as G
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
+from sdjax.jobs.evaluate import eval_depth, eval_pose, synthetic_drives
+from sdjax.train import train
 
 
 def _loss_curve(metrics_path: Path, out: Path) -> Path:
     """The training diagnostics of ``metrics.jsonl``: the weighted loss terms, the pose
     net's translation direction (``pose_axis_angle``, ~0 for a forward-driving camera,
     ~90 in the sideways basin) and the depth-range and auto-mask fractions."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
     steps = np.array([r["step"] for r in rows])
     series = lambda k: np.array([r.get(k, np.nan) for r in rows], float)  # noqa: E731
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3), dpi=110)
+    fig = Figure(figsize=(13, 3), dpi=110)
+    axes = fig.subplots(1, 3)
     ax = axes[0]
     ax.plot(steps, series("loss"), label="total", color="k")
     for term in ("img", "ss", "3d", "road", "smooth"):
@@ -57,29 +59,26 @@ def _loss_curve(metrics_path: Path, out: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, bbox_inches="tight")
-    plt.close(fig)
     return out
 
 
 def _mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
     """The paper's "Mean Odom." baseline: every adjacent pair moves by the mean ground-truth
-    pair motion (translation and rotation vector averaged)."""
-    import cv2
-
+    pair motion (translation and rotation vector averaged), in float64."""
     rel = P.relative_poses(T_w_c)
     T = np.eye(4)
     T[:3, 3] = rel[:, :3, 3].mean(0)
-    T[:3, :3] = cv2.Rodrigues(np.mean([cv2.Rodrigues(R)[0].ravel() for R in rel[:, :3, :3]], axis=0))[0]
+    with jax.enable_x64(True):
+        w = jax.vmap(G.so3_log)(jnp.asarray(rel[:, :3, :3], jnp.float64)).mean(0)
+        T[:3, :3] = np.asarray(G.so3_exp(w))
     return np.repeat(T[None], len(rel), axis=0)
 
 
 def main_job(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
              show_progress: bool = True) -> Path:
     """Runs the whole job; returns the path of ``report.md``."""
-    from sdjax.evaluation.run import eval_depth, eval_pose, synthetic_drives
-    from sdjax.train import train
-
     workdir = Path(workdir)
     t0 = time.perf_counter()
     last = train(config, workdir, show_progress=show_progress)

@@ -19,8 +19,13 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
-from sdjax.data.kitti.errors import DataError
-from sdjax.data.kitti.io import read_image, read_labels, resize_image, resize_labels
+from sdjax.data.errors import DataError
+from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
+from sdjax.errors import ArgumentError
+from sdjax.evaluation.depth import resize_to
+from sdjax.models import predict_depths
+from sdjax.train.checkpoint import load_trained
+from sdjax.visual import depth_colour, write_rgb
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -72,18 +77,22 @@ class _Video:
 
 
 def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 4, show_progress: bool = True) -> list[Path]:
-    """Writes the depth of every input frame under ``out``; returns the ``.npy`` paths."""
-    from sdjax.data.synthetic.preview import depth_colour
-    from sdjax.evaluation.depth import resize_to
-    from sdjax.evaluation.inference import predict_depths
-    from sdjax.train.checkpoint import load_trained
+    """Writes the depth of every input frame under ``out``; returns the ``.npy`` paths.
 
+    Args:
+      checkpoint: a training workdir or its ``checkpoints/`` folder.
+      inputs: image files, folders of images, or videos.
+      out: the output folder.
+      semantics: a folder of trainId PNGs named like the images (dual-encoder models).
+      batch_size: images per network call.
+    """
     model, params, config, _ = load_trained(checkpoint)
     needs_semantics = config.depth.semantic_encoder
     if needs_semantics and semantics is None:
-        raise ValueError(f"--checkpoint {checkpoint}: this model has a semantic encoder and needs a semantic map "
-                         "per image: pass --semantics DIR (a trainId PNG per image, same file name; for a video "
-                         "%06d.png per frame), or use a checkpoint trained with depth.semantic_encoder=false")
+        raise ArgumentError("{checkpoint}: this model has a semantic encoder and needs a semantic map per image: "
+                            "pass {semantics:name} DIR (a trainId PNG per image, same file name; for a video "
+                            "%06d.png per frame), or use a checkpoint trained with depth.semantic_encoder=false",
+                            checkpoint=checkpoint, semantics=None)
     frames = list(_frames(inputs))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -105,7 +114,7 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
         for (name, _, _), d, size in zip(chunk, depth, sizes):
             d = resize_to(d, size).astype(np.float32)
             np.save(out / f"{name}_depth.npy", d)
-            cv2.imwrite(str(out / f"{name}_depth.png"), cv2.cvtColor(depth_colour(d), cv2.COLOR_RGB2BGR))
+            write_rgb(out / f"{name}_depth.png", depth_colour(d))
             written.append(out / f"{name}_depth.npy")
         bar.update(len(chunk))
     bar.close()

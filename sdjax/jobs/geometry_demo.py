@@ -1,7 +1,6 @@
 """The geometry demo: warp the analytic street with its exact depth and pose.
 
-Until training lands this is the project's main job: it shows that ``reproject`` and
-``bilinear`` reconstruct the target frame from a source frame (the paper's
+``sdjax geometry-demo`` shows that ``reproject`` and ``bilinear`` reconstruct the target frame from a source frame (the paper's
 :math:`\\hat I_{t' \\to t}`) on static pixels, and that they do not on the moving car.
 """
 
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from matplotlib.figure import Figure
 
 from sdjax import geometry as G
 from sdjax import sampling
@@ -59,12 +59,8 @@ def run_geometry_demo(workdir: str | Path, *, height: int = 96, width: int = 320
 
 
 def _figure(path: Path, target, rows) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(len(rows), 4, figsize=(16, 1.3 * len(rows) + 0.6), squeeze=False)
+    fig = Figure(figsize=(16, 1.3 * len(rows) + 0.6))
+    axes = fig.subplots(len(rows), 4, squeeze=False)
     vmax = max(r[3].max() for r in rows)
     for ax_row, (name, source, warped, err_plain, err_warped) in zip(axes, rows):
         panels = [
@@ -79,4 +75,3 @@ def _figure(path: Path, target, rows) -> None:
             ax.axis("off")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)

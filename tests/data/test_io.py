@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from sdjax.data import semantics as sem
+from sdjax import semantics as sem
 from sdjax.data.kitti import DataError
-from sdjax.data.kitti.io import read_image, read_labels
+from sdjax.data.io import read_image, read_labels
 
 
 def test_missing_and_corrupt_image(tmp_path):

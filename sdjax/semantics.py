@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 #: Class names by trainId (0..18); 255 is "ignore".
 CLASSES = (
     "road", "sidewalk", "building", "wall", "fence", "pole", "traffic light",
@@ -24,8 +26,6 @@ PALETTE = (
 
 def colorize(labels):
     """``[H, W]`` trainIds -> ``[H, W, 3]`` uint8 Cityscapes colours (ignore is black)."""
-    import numpy as np
-
     lut = np.zeros((256, 3), np.uint8)
     lut[: len(PALETTE)] = PALETTE
     return lut[np.asarray(labels).astype(np.uint8)]
@@ -47,8 +47,6 @@ def labelids_to_trainids(labels):
     Raises ``ValueError`` for values that are not labelIds (the license-plate id -1
     is stored by some tools as 255 and maps to ignore).
     """
-    import numpy as np
-
     labels = np.asarray(labels)
     lut = np.full(256, -1, np.int32)
     lut[: len(LABELID_TO_TRAINID)] = LABELID_TO_TRAINID

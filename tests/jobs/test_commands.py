@@ -60,7 +60,7 @@ def test_predict_writes_depth_that_follows_the_ground_truth(trained, test_frames
         valid = f["depth"] > 0
         scores.append(_rank_correlation(depth[valid], f["depth"][valid]))
     # The same frames through the untrained network, as a floor (it scores about 0).
-    from sdjax.evaluation.inference import predict_depths
+    from sdjax.models import predict_depths
 
     model, untrained = create(CONFIG)
     small = [cv2.resize(f[k], (CONFIG.width, CONFIG.height), interpolation=cv2.INTER_NEAREST)

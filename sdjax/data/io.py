@@ -7,8 +7,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sdjax.data.kitti.errors import DataError
-from sdjax.data.semantics import IGNORE, NUM_CLASSES
+from sdjax.data.errors import DataError
+from sdjax.semantics import IGNORE, NUM_CLASSES
 
 
 def read_image(path) -> np.ndarray:

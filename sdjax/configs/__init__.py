@@ -1,0 +1,1 @@
+"""The shipped training configs (``sdjax train --config NAME``); each file defines ``config``."""

@@ -1,0 +1,43 @@
+"""Semantic maps for KITTI: Cityscapes labelId PNGs converted to the trainIds the pipeline reads."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+from tqdm.auto import tqdm
+
+from sdjax.data.errors import DataError
+from sdjax.errors import ArgumentError
+from sdjax.semantics import labelids_to_trainids
+
+
+def convert_labels(input_dir: str | Path, out_dir: str | Path, *, show_progress: bool = True) -> list[Path]:
+    """Reads every ``.png`` under ``input_dir`` (Cityscapes labelIds 0..33) and writes the same
+    tree under ``out_dir`` with trainIds (0..18, 255 = ignore); returns the written paths.
+
+    ``out_dir`` must not be ``input_dir`` (converting in place would destroy the labelIds
+    and a second run would read trainIds as labelIds).
+    """
+    src, dst = Path(input_dir), Path(out_dir)
+    files = sorted(src.rglob("*.png")) if src.is_dir() else []
+    if not files:
+        raise ArgumentError("{input_dir}: no .png label maps found", input_dir=src)
+    if dst.resolve() == src.resolve():
+        raise ArgumentError("{out_dir} is {input_dir:name}: converting in place would overwrite the labelIds; "
+                            "choose another output folder", out_dir=dst, input_dir=src)
+    written = []
+    for path in tqdm(files, desc="convert labels", unit="map", disable=not show_progress):
+        labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if labels is None or labels.ndim != 2:
+            raise DataError(path, "expected a single-channel label map of Cityscapes labelIds")
+        try:
+            train = labelids_to_trainids(labels)
+        except ValueError as e:
+            raise DataError(path, str(e)) from None
+        target = dst / path.relative_to(src)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if not cv2.imwrite(str(target), train):
+            raise OSError(f"{target}: could not write the trainId map")
+        written.append(target)
+    return written

@@ -1,0 +1,271 @@
+"""What ``sdjax eval depth`` and ``sdjax eval pose`` do: gather the data, predict, score.
+
+Data sources (``data=``):
+
+* ``"synthetic"``: held-out drives of the built-in world (seeds disjoint from training),
+  rendered at the checkpoint's resolution, with dense exact depth, exact labels for the
+  per-class breakdown, moving-object masks and exact poses. The networks see the noisy
+  labels they were trained with.
+* ``"kitti"``: the Eigen test split from KITTI raw (ground truth from ``export-gt`` or
+  computed from the velodyne scans) or odometry sequences with their pose files.
+* precomputed predictions (``pred_disps`` / ``pred``) scored against given ground truth.
+
+The metrics themselves are ``sdjax.evaluation`` (pure functions of arrays); this module
+loads the checkpoint (``sdjax.train.load_trained``) and the data around them.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
+from sdjax.data.kitti import KittiOdometry, KittiRaw, export_gt_depths, read_poses, read_split
+from sdjax.data.synthetic.dataset import SplitSpec, SyntheticDrive, make_split
+from sdjax.errors import ArgumentError
+from sdjax.evaluation import depth as D
+from sdjax.evaluation import pose as P
+from sdjax.evaluation.figures import depth_strip, trajectory_plot
+from sdjax.models import predict_depths, predict_pair_poses
+from sdjax.train.checkpoint import load_trained
+
+#: The values of ``data=``.
+DATA = ("synthetic", "kitti")
+
+
+class LazyFrames:
+    """Images (or label maps) read from files on slicing, resized to ``height x width``."""
+
+    def __init__(self, paths, height: int, width: int, *, labels: bool = False):
+        self.paths, self.height, self.width, self.labels = list(paths), height, width, labels
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return np.stack([self[i] for i in range(*index.indices(len(self)))])
+        path = self.paths[index]
+        if self.labels:
+            return resize_labels(read_labels(path), self.height, self.width)
+        return resize_image(read_image(path), self.height, self.width)
+
+
+def synthetic_drives(config, *, drives: int, frames: int) -> list[SyntheticDrive]:
+    """The held-out test drives of the synthetic world at ``config``'s resolution and noise."""
+    return make_split("test", SplitSpec(drives, frames, config.height, config.width),
+                      semantic_noise=config.data.semantic_noise)
+
+
+def _check_data(data: str) -> None:
+    if data not in DATA:
+        raise ArgumentError(f"{{data}}: expected one of {', '.join(map(repr, DATA))}", data=repr(data))
+
+
+def _save_json(path, results: dict) -> None:
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(results, indent=2))
+
+
+def load_gt_depths(gt) -> list[np.ndarray]:
+    """A ground-truth file of ``export-gt`` or monodepth2 (``np.savez(..., data=...)``)."""
+    path = Path(gt)
+    if not path.is_file():
+        raise ArgumentError("{gt}: no such file", gt=path)
+    try:
+        data = np.load(path, allow_pickle=True, encoding="latin1")["data"]
+    except Exception as e:  # noqa: BLE001
+        raise ArgumentError(f"{{gt}}: not a ground-truth .npz with a `data` array ({type(e).__name__}: {e})",
+                            gt=path) from None
+    return [np.asarray(d, np.float32) for d in data]
+
+
+def _synthetic_depth(model, params, config, *, drives, frames, bar, **_) -> dict:
+    frames_all = [d.frame(i) for d in synthetic_drives(config, drives=drives, frames=frames) for i in range(frames)]
+    images = np.stack([f["rgb"] for f in frames_all])
+    bar.total = len(images)
+    preds = list(predict_depths(model, params, images, np.stack([f["semantics"] for f in frames_all]), progress=bar))
+    return dict(preds=preds, gts=[f["depth"] for f in frames_all], images=images, crop="none",
+                semantics=[f["semantics_exact"] for f in frames_all], dynamic=[f["dynamic"] for f in frames_all],
+                source={"data": "synthetic test drives", "drives": drives, "frames": frames})
+
+
+def _kitti_depth(model, params, config, *, checkpoint, root, split, gt, bar, show_progress, **_) -> dict:
+    if not root:
+        raise ArgumentError("data='kitti' needs {root:name} (the KITTI raw folder)", root=None)
+    raw = KittiRaw(root, semantic_pattern=config.data.semantic_pattern or None)
+    lines = read_split(split, "test")
+    images = LazyFrames([raw.image_path(l.folder, l.frame, l.side) for l in lines], config.height, config.width)
+    sem_maps = None
+    if config.depth.semantic_encoder:
+        sem_maps = LazyFrames([raw.semantic_path(l.folder, l.frame, l.side) for l in lines], config.height,
+                              config.width, labels=True)
+    bar.total = len(images)
+    preds = list(predict_depths(model, params, images, sem_maps, progress=bar))
+    if gt is None:
+        gt = Path(checkpoint) / f"gt_depths_{Path(str(split)).stem}.npz"
+        export_gt_depths(raw, lines, gt, show_progress=show_progress)
+    gts = load_gt_depths(gt)
+    if len(gts) != len(preds):
+        raise ArgumentError(f"{{gt}} holds {len(gts)} maps but split {split} has {len(preds)} frames", gt=gt)
+    return dict(preds=preds, gts=gts, images=images, crop="garg", semantics=None, dynamic=None,
+                source={"data": "kitti", "root": str(root), "split": str(split), "gt": str(gt)})
+
+
+def _depth_figure(path, images, preds, gts, *, crop: str, scaling: str) -> str:
+    """Up to 4 evenly spaced examples, each prediction scaled by its metric's ratio."""
+    picks = np.linspace(0, len(gts) - 1, min(4, len(gts))).astype(int)
+    ratios = D.scale_ratios(preds, gts, crop=crop, scaling=scaling)
+    rows = [(images[int(i)], D.resize_to(np.asarray(preds[i], np.float64), gts[i].shape) * ratios[i], gts[i])
+            for i in picks]
+    return str(depth_strip(path, rows))
+
+
+def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: str = "eigen", gt=None,
+               pred_disps=None, drives: int = 2, frames: int = 24, scaling: str = "median", crop: str | None = None,
+               figure=None, json_path=None, show_progress: bool = True) -> dict:
+    """Depth metrics of a checkpoint (or of precomputed disparities); see the module docstring.
+
+    Args:
+      checkpoint: a training workdir or its ``checkpoints/`` folder (or None with ``pred_disps``).
+      data: ``"synthetic"`` or ``"kitti"`` (then ``root``: the KITTI raw folder, ``split``:
+        the test split, ``gt``: its ground-truth ``.npz``, computed into the checkpoint
+        folder when None).
+      pred_disps: an ``[N, h, w]`` ``.npy`` of disparities to score against ``gt``.
+      drives, frames: synthetic test drives and frames per drive.
+      scaling, crop: as ``sdjax.evaluation.evaluate_depth`` (crop default: garg for KITTI,
+        none for synthetic).
+      figure: write a comparison strip here; json_path: write the results here.
+
+    Returns:
+      ``evaluate_depth``'s dict plus the source, the scaling and crop, and (for a
+      checkpoint) ``range``: the depth-range statistics.
+    """
+    if (checkpoint is None) == (pred_disps is None):
+        raise ArgumentError("give {checkpoint:name}, or {pred_disps:name} with {gt:name}", checkpoint=checkpoint,
+                            pred_disps=pred_disps, gt=gt)
+    got = dict(semantics=None, dynamic=None, images=None)
+    if pred_disps is not None:
+        if gt is None:
+            raise ArgumentError("{pred_disps:name} needs {gt:name} (a ground-truth .npz, e.g. from "
+                                "`sdjax kitti export-gt`)", pred_disps=pred_disps, gt=gt)
+        path = Path(pred_disps)
+        if not path.is_file():
+            raise ArgumentError("{pred_disps}: no such file", pred_disps=path)
+        disps = np.load(path)
+        gts = load_gt_depths(gt)
+        if len(disps) != len(gts):
+            raise ArgumentError(f"{{pred_disps}} holds {len(disps)} predictions but {{gt}} holds {len(gts)} "
+                                "ground-truth maps; they must be the same frames in the same order",
+                                pred_disps=path, gt=gt)
+        got.update(preds=[1.0 / np.maximum(np.asarray(d, np.float64), 1e-9) for d in disps], gts=gts, crop="garg",
+                   source={"predictions": str(path), "gt": str(gt)})
+    else:
+        _check_data(data)
+        model, params, config, step = load_trained(checkpoint)
+        bar = tqdm(desc="predict depth", unit="image", disable=not show_progress)
+        gather = {"synthetic": _synthetic_depth, "kitti": _kitti_depth}[data]
+        got = gather(model, params, config, checkpoint=checkpoint, root=root, split=split, gt=gt, drives=drives,
+                     frames=frames, bar=bar, show_progress=show_progress)
+        bar.close()
+        got["source"] |= {"checkpoint": str(checkpoint), "step": step}
+    preds, gts = got["preds"], got["gts"]
+    crop = crop or got["crop"]
+    results = D.evaluate_depth(preds, gts, crop=crop, scaling=scaling, semantics=got["semantics"],
+                               dynamic=got["dynamic"])
+    results |= {"scaling": scaling, "crop": crop, **got["source"]}
+    if pred_disps is None:
+        results["range"] = D.range_statistics(preds, gts, config.depth.depth_range())
+    if figure and got["images"] is not None:
+        results["figure"] = _depth_figure(figure, got["images"], preds, gts, crop=crop, scaling=scaling)
+    _save_json(json_path, results)
+    return results
+
+
+def _synthetic_poses(model, params, config, *, drives, frames, show_progress, **_) -> dict:
+    runs = {}
+    for k, drive in enumerate(synthetic_drives(config, drives=drives, frames=frames)):
+        images = [drive.frame(i)["rgb"] for i in tqdm(range(frames), desc=f"render + predict drive {k + 1}",
+                                                       unit="frame", disable=not show_progress)]
+        runs[f"synthetic_{k + 1}"] = (drive.world.T_w_c.astype(np.float64),
+                                      predict_pair_poses(model, params, np.stack(images)))
+    return runs
+
+
+def _kitti_poses(model, params, config, *, root, sequences, show_progress, **_) -> dict:
+    if not root:
+        raise ArgumentError("data='kitti' needs {root:name} (the KITTI odometry folder)", root=None)
+    odo = KittiOdometry(root)
+    runs = {}
+    for seq in sequences:
+        folder = str(seq)
+        frames_on_disk = sorted(odo.frames(folder, "l"))
+        T_gt = odo.poses(folder)
+        if len(frames_on_disk) != len(T_gt):
+            raise ArgumentError(f"sequence {int(seq):02d} under {{root}}: {len(frames_on_disk)} images but "
+                                f"{len(T_gt)} poses", root=root)
+        images = LazyFrames([odo.image_path(folder, f, "l") for f in frames_on_disk], config.height, config.width)
+        bar = tqdm(total=len(images) - 2, desc=f"predict poses {int(seq):02d}", unit="frame",
+                   disable=not show_progress)
+        runs[f"{int(seq):02d}"] = (T_gt, predict_pair_poses(model, params, images, progress=bar))
+        bar.close()
+    return runs
+
+
+def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences: Sequence[int] = (9, 10), pred=None,
+              gt=None, drives: int = 1, frames: int = 150, out_dir=None, json_path=None,
+              show_progress: bool = True) -> dict:
+    """Pose metrics per sequence: a checkpoint's predictions, or a trajectory file ``pred``
+    against a ground-truth file ``gt`` (both KITTI format). Writes trajectories in KITTI
+    and TUM formats and a top-view plot under ``out_dir`` when given.
+
+    Returns:
+      ``{"sequences": {name: evaluate_pose's dict}, ...source}`` and, at the top level,
+      the means over sequences of the headline numbers.
+    """
+    if (checkpoint is None) == (pred is None):
+        raise ArgumentError("give {checkpoint:name}, or {pred:name} with {gt:name}", checkpoint=checkpoint,
+                            pred=pred, gt=gt)
+    if pred is not None:
+        if gt is None:
+            raise ArgumentError("{pred:name} needs {gt:name} (the ground-truth poses in KITTI format)", pred=pred,
+                                gt=gt)
+        T_pred, T_gt = read_poses(pred), read_poses(gt)
+        if len(T_pred) != len(T_gt):
+            raise ArgumentError(f"{{pred}} has {len(T_pred)} poses but {{gt}} has {len(T_gt)}; one pose per frame "
+                                "in both", pred=pred, gt=gt)
+        runs = {Path(pred).stem: (T_gt, P.relative_poses(T_pred))}
+        source = {"predictions": str(pred), "gt": str(gt)}
+    else:
+        _check_data(data)
+        model, params, config, step = load_trained(checkpoint)
+        gather = {"synthetic": _synthetic_poses, "kitti": _kitti_poses}[data]
+        runs = gather(model, params, config, root=root, sequences=sequences, drives=drives, frames=frames,
+                      show_progress=show_progress)
+        source = ({"data": "synthetic test drives", "drives": drives, "frames": frames} if data == "synthetic"
+                  else {"data": "kitti", "root": str(root)})
+        source |= {"checkpoint": str(checkpoint), "step": step}
+    results: dict = {"sequences": {}, **source}
+    for name, (T_gt, pairs) in runs.items():
+        r = P.evaluate_pose(T_gt, pairs)
+        trajectory = r.pop("trajectory")
+        if out_dir:
+            out = Path(out_dir)
+            r["trajectory_kitti"] = str(P.write_kitti(out / f"{name}_pred.txt", trajectory))
+            r["trajectory_tum"] = str(P.write_tum(out / f"{name}_pred_tum.txt", trajectory))
+            P.write_kitti(out / f"{name}_gt.txt", T_gt)
+            P.write_tum(out / f"{name}_gt_tum.txt", T_gt)
+            r["figure"] = str(trajectory_plot(out / f"{name}_trajectory.png",
+                                              {"ground truth": T_gt, "prediction (Sim(3)-aligned)": trajectory},
+                                              title=f"{name}: ATE {r['ate_rmse']:.2f} m"))
+        results["sequences"][name] = r
+    # The headline numbers (the JSON's top level): the mean over sequences.
+    for key in ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean"):
+        results[key] = float(np.mean([r[key] for r in results["sequences"].values()]))
+    _save_json(json_path, results)
+    return results

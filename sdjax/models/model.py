@@ -1,0 +1,93 @@
+"""The two networks of a run as one value: their graphs, the config, jitted inference.
+
+``Model`` is the static half (NNX graph definitions and the run's config); the
+parameters are a separate pytree (``{"depth": ..., "pose": ...}``), so the same model
+serves the training step, inference and a checkpoint restored from disk. Its jitted
+inference functions are built on first use and stored on the model itself, so they live
+exactly as long as it does (nothing global keeps a model alive).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import TYPE_CHECKING, Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+from jax.typing import ArrayLike
+
+from sdjax.models.depth_net import DepthNet
+from sdjax.models.pose_net import PoseNet, poses_to_T_src_tgt
+
+if TYPE_CHECKING:  # sdjax.config imports the network configs from this package
+    from sdjax.config import TrainConfig
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Model:
+    """The static half of the networks (NNX graph definitions) and the run's config.
+
+    Attributes:
+      depth_graph, pose_graph: ``nnx.split`` graph definitions of the two networks.
+      config: the ``TrainConfig`` they were built from (``config.depth`` for the depth
+        network; the pose options and the resolution).
+    """
+
+    depth_graph: Any
+    pose_graph: Any
+    config: TrainConfig
+
+    def depth_net(self, params) -> DepthNet:
+        return nnx.merge(self.depth_graph, params["depth"])
+
+    def pose_net(self, params) -> PoseNet:
+        return nnx.merge(self.pose_graph, params["pose"])
+
+    @functools.cached_property
+    def jitted_depth(self) -> Callable[..., jax.Array]:
+        """``(params, images [N,H,W,3], semantics [N,H,W]) -> depth [N,H,W]``, jitted."""
+        return jax.jit(lambda params, images, semantics: 1.0 / predict_disparities(self, params, images, semantics)[0])
+
+    @functools.cached_property
+    def jitted_pose(self) -> Callable[..., jax.Array]:
+        """``(params, stacks [N,3,H,W,3]) -> T_src_tgt [N,2,4,4]`` (``T_0_1``, ``T_2_1``), jitted."""
+        return jax.jit(lambda params, stacks: predict_poses(self, params, stacks))
+
+
+def init_model(config: TrainConfig) -> tuple[Model, dict]:
+    """Builds both networks, seeded by ``config.seed``; returns the model and its parameters."""
+    rngs = nnx.Rngs(config.seed)
+    depth = DepthNet(config.depth, rngs=rngs)
+    pose = PoseNet(config.pose_width, translation_scale=config.pose_translation_scale,
+                   rotation_scale=config.pose_rotation_scale, zero_init=config.pose_zero_init,
+                   centred_inputs=config.pose_centred_inputs, rngs=rngs)
+    depth_graph, depth_params = nnx.split(depth, nnx.Param)
+    pose_graph, pose_params = nnx.split(pose, nnx.Param)
+    return Model(depth_graph, pose_graph, config), {"depth": depth_params, "pose": pose_params}
+
+
+def predict_disparities(model: Model, params, images: ArrayLike, semantics: ArrayLike | None) -> list[jax.Array]:
+    """The depth network on ``[N, H, W, 3]`` images with ``[N, H, W]`` integer labels
+    (one-hot encoded here; ignored by the RGB-only network): 4 disparity maps
+    ``[N, H / 2^s, W / 2^s]``, finest first."""
+    images = jnp.asarray(images)
+    onehot = None
+    if model.config.depth.semantic_encoder:
+        onehot = jax.nn.one_hot(semantics, model.config.depth.num_classes, dtype=images.dtype)
+    return model.depth_net(params)(images, onehot)
+
+
+def stack_frames(frames: ArrayLike) -> jax.Array:
+    """``[B, F, H, W, C]`` frames -> ``[B, H, W, F * C]``: the pose network's input (SfMLearner's
+    channel stacking, frame-major)."""
+    frames = jnp.asarray(frames)
+    B, F, H, W, C = frames.shape
+    return jnp.transpose(frames, (0, 2, 3, 1, 4)).reshape(B, H, W, F * C)
+
+
+def predict_poses(model: Model, params, stacks: ArrayLike) -> jax.Array:
+    """``[B, 3, H, W, 3]`` snippets -> ``[B, 2, 4, 4]`` target-to-source transforms
+    ``T_src_tgt`` of the two sources (``T_0_1``, ``T_2_1``)."""
+    return poses_to_T_src_tgt(model.pose_net(params)(stack_frames(stacks)))

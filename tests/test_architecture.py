@@ -1,0 +1,100 @@
+"""The import picture of docs/architecture.md, checked: each package imports only the
+floors below it, and no sdjax import hides inside a function.
+
+Read from the source with ``ast`` (so an import that only runs on some path counts too);
+imports under ``if TYPE_CHECKING:`` are for annotations and do not count.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "sdjax"
+
+GROUND = {"_checks", "errors", "semantics", "visual"}
+#: What each top-level part of sdjax may import (besides itself): the floors of docs/architecture.md.
+ALLOWED = {
+    "_checks": set(), "errors": set(), "semantics": set(), "visual": set(),
+    "geometry": {"_checks"},
+    "sampling": {"_checks"},
+    "losses": {"_checks", "geometry", "sampling", "semantics"},
+    "models": {"_checks", "errors", "geometry", "semantics"},
+    "data": GROUND | {"geometry"},
+    "evaluation": GROUND | {"geometry"},
+    "config": {"losses", "models"},
+    "configs": {"config", "losses", "models"},
+    "train": GROUND | {"geometry", "sampling", "losses", "models", "data", "config"},
+    "jobs": GROUND | {"geometry", "sampling", "losses", "models", "data", "config", "evaluation", "train"},
+    "cli": GROUND | {"data", "config", "evaluation", "train", "jobs"},
+    "__main__": {"cli"},
+    "(root)": set(),
+}
+
+
+def _part(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "(root)"
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(tree: ast.AST):
+    """``(imported sdjax module, inside a function?)`` for every runtime import."""
+    def visit(node, in_function):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for child in node.orelse:
+                yield from visit(child, in_function)
+            return
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "sdjax":
+            names = [f"sdjax.{a.name}" for a in node.names] if node.module == "sdjax" else [node.module]
+            for n in names:
+                yield n, in_function
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "sdjax":
+                    yield a.name, in_function
+        inner = in_function or isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+        for child in ast.iter_child_nodes(node):
+            yield from visit(child, inner)
+
+    yield from visit(tree, False)
+
+
+MODULES = sorted(PACKAGE.rglob("*.py"))
+GRAPH = {_module_name(p): list(_imports(ast.parse(p.read_text()))) for p in MODULES}
+
+
+def test_every_part_is_in_the_table():
+    assert {_part(m) for m in GRAPH} <= set(ALLOWED), {_part(m) for m in GRAPH} - set(ALLOWED)
+
+
+@pytest.mark.parametrize("module", sorted(GRAPH))
+def test_imports_follow_the_floors(module):
+    own = _part(module)
+    bad = sorted({m for m, _ in GRAPH[module] if _part(m) != own and _part(m) not in ALLOWED[own]})
+    assert not bad, f"{module} ({own}) imports {bad}; docs/architecture.md allows {sorted(ALLOWED[own])}"
+
+
+def test_metrics_and_training_do_not_import_each_other():
+    for module, imports in GRAPH.items():
+        parts = {_part(m) for m, _ in imports}
+        if _part(module) == "evaluation":
+            assert not parts & {"train", "jobs", "models", "data"}, f"{module} imports {parts}: metrics must stay pure"
+        if _part(module) == "train":
+            assert not parts & {"evaluation", "jobs"}, f"{module} imports {parts}: training must not use evaluation"
+
+
+def test_no_sdjax_import_inside_a_function():
+    hidden = sorted((module, m) for module, imports in GRAPH.items() for m, inside in imports if inside)
+    assert not hidden, f"function-local imports hide the dependency graph: {hidden}"
+
+
+def test_the_checker_sees_a_forbidden_import():
+    tree = ast.parse("from sdjax.train import train\ndef f():\n    import sdjax.jobs\n")
+    found = list(_imports(tree))
+    assert found == [("sdjax.train", False), ("sdjax.jobs", True)]
+    assert "train" not in ALLOWED["evaluation"]
