@@ -98,3 +98,21 @@ def test_the_checker_sees_a_forbidden_import():
     found = list(_imports(tree))
     assert found == [("sdjax.train", False), ("sdjax.jobs", True)]
     assert "train" not in ALLOWED["evaluation"]
+
+
+def _layout_block(path: Path, heading: str) -> str:
+    text = path.read_text()
+    start = text.index(heading)
+    return text[start : text.index("```", text.index("```", start) + 3)]
+
+
+def test_readme_layout_and_architecture_doc_name_every_module():
+    root = PACKAGE.parent
+    layout = _layout_block(root / "README.md", "## Layout")
+    architecture = (root / "docs" / "architecture.md").read_text()
+    modules = [p for p in MODULES if p.name != "__init__.py" and p.parent.name != "configs"]
+    missing = sorted(str(p.relative_to(root)) for p in modules if p.name not in layout)
+    assert not missing, f"README's Layout does not list {missing}"
+    parts = {_part(_module_name(p)) for p in MODULES} - {"(root)", "__main__", "configs"}
+    undocumented = sorted(p for p in parts if f"`{p}`" not in architecture and f"{p}/" not in architecture)
+    assert not undocumented, f"docs/architecture.md does not place {undocumented}"
