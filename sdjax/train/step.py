@@ -92,14 +92,16 @@ def train_step(model: Model, optimizer: optax.GradientTransformation, state: Tra
     """
     key = jax.random.fold_in(jax.random.wrap_key_data(state.key), state.step)
     (loss, aux), grads = jax.value_and_grad(_loss, has_aux=True)(state.params, model, batch, key, state.step)
-    grad_norm = optax.tree.norm(grads)
     updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
+    grad_norm = optax.tree.norm(grads)
     finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
-    keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(finite, n, o), new, old)  # noqa: E731
     metrics = {"loss": loss, "grad_norm": grad_norm, "finite": finite, **aux}
-    return state.replace(params=keep(params, state.params), opt_state=keep(opt_state, state.opt_state),
-                         step=state.step + 1), metrics
+    applied = state.replace(params=params, opt_state=opt_state, step=state.step + 1)
+    skipped = state.replace(step=state.step + 1)
+    # A cond, not a where: a select on every parameter changes how XLA fuses the Adam
+    # arithmetic (different float rounding); the cond leaves the update's code as it was.
+    return jax.lax.cond(finite, lambda: applied, lambda: skipped), metrics
 
 
 def make_train_step(model: Model, optimizer: optax.GradientTransformation | None = None):
