@@ -10,13 +10,15 @@ import json
 import sys
 from typing import Callable
 
+import numpy as np
+
 from sdjax.config import available_configs, load_config
 from sdjax.data.kitti import KittiRaw, convert_labels, export_gt_depths, read_split
 from sdjax.data.synthetic.export import export
 from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs import eval_depth, eval_pose, main_job, predict_files, run_geometry_demo, run_training
+from sdjax.jobs import eval_depth, eval_pose, main_job, predict_files, run_geometry_demo, run_training, save_json
 from sdjax.train import Interrupted, NonFiniteError
 
 #: Library parameters whose flag is not ``--`` + the name with dashes.
@@ -115,8 +117,10 @@ def _train(args: argparse.Namespace) -> int:
         print(f"sdjax train: stopped: {e}. The last good checkpoint is kept in {args.workdir}/checkpoints.",
               file=sys.stderr)
         return 1
-    print(f"trained to step {last.get('step')} (loss {last.get('loss', float('nan')):.4f}); "
-          f"checkpoints in {args.workdir}/checkpoints, metrics in {args.workdir}/metrics.jsonl")
+    loss = f" (loss {last['loss']:.4f})" if "loss" in last else ""
+    done = "already trained to" if last.get("already_done") else "trained to"
+    print(f"{done} step {last.get('step')}{loss}; checkpoints in {args.workdir}/checkpoints, metrics in "
+          f"{args.workdir}/metrics.jsonl")
     return 0
 
 
@@ -137,7 +141,7 @@ def _kitti_convert_labels(args: argparse.Namespace) -> int:
 def _eval_depth(args: argparse.Namespace) -> int:
     r = eval_depth(args.checkpoint, data=args.data, root=args.root, split=args.split, gt=args.gt,
                    pred_disps=args.pred_disps, drives=args.drives, frames=args.frames, scaling=args.scaling,
-                   crop=args.crop, figure=args.figure, json_path=args.json, show_progress=not args.no_progress)
+                   crop=args.crop, figure=args.figure, show_progress=not args.no_progress)
     print(D.format_table({"depth": r}, title=f"{r['images']} images, {r['scaling']} scaling, crop {r['crop']}"))
     if "dynamic" in r:
         print(f"\nmoving-object pixels ({r['dynamic']['pixels']}):")
@@ -145,19 +149,28 @@ def _eval_depth(args: argparse.Namespace) -> int:
     if r.get("per_class"):
         print("\nper class:")
         print(D.format_table(r["per_class"]))
-    if args.json:
-        print(f"\nwrote {args.json}")
+    _write_json(args.json, r)
     return 0
 
 
 def _eval_pose(args: argparse.Namespace) -> int:
     r = eval_pose(args.checkpoint, data=args.data, root=args.root, sequences=args.sequences, pred=args.pred,
-                  gt=args.gt, drives=args.drives, frames=args.frames, out_dir=args.out, json_path=args.json,
+                  gt=args.gt, drives=args.drives, frames=args.frames, out_dir=args.out,
                   show_progress=not args.no_progress)
     print(P.format_table(r["sequences"]))
-    if args.json:
-        print(f"\nwrote {args.json}")
+    short = [name for name, s in r["sequences"].items() if not np.isfinite(s["t_err"])]
+    if short:
+        print(f"\nt_err and r_err are undefined (nan) for {', '.join(short)}: KITTI's errors need a trajectory of at "
+              "least 100 m")
+    _write_json(args.json, r)
     return 0
+
+
+def _write_json(path, results: dict) -> None:
+    """After the tables are printed, so a JSON path that cannot be written loses nothing."""
+    if path:
+        save_json(path, results)
+        print(f"\nwrote {path}")
 
 
 def _predict(args: argparse.Namespace) -> int:
@@ -298,7 +311,7 @@ def _add_eval(sub) -> None:
         "pose",
         help="snippet ATE, trajectory ATE and KITTI odometry errors of a checkpoint or a trajectory file",
         description="SfMLearner's ATE over 5- and 3-frame snippets (least-squares scale), the full trajectory "
-        "chained from adjacent pairs and aligned with Umeyama Sim(3) (ATE RMSE, KITTI t_err %% and r_err "
+        "chained from adjacent pairs and aligned with Umeyama Sim(3) (ATE RMSE, KITTI t_err % and r_err "
         "deg/100 m over 100..800 m segments).",
     )
     p.add_argument("--checkpoint", help="a training workdir (or its checkpoints/ folder)")
@@ -368,6 +381,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"sdjax: error: {e.render({n: _flag(n) for n in e.arguments})}\n")
     except ValueError as e:  # bad values the library rejects (configs, data), with its message
         parser.exit(2, f"sdjax: error: {e}\n")
+    except OSError as e:  # a folder not writable, a full disk, a path that is a file: say which
+        where = f"{e.filename}: " if e.filename else ""
+        parser.exit(1, f"sdjax: error: {where}{e.strerror or e}\n")
 
 
 if __name__ == "__main__":

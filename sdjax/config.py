@@ -10,6 +10,7 @@ key or a bad value is an error that names the key, before anything compiles.
 from __future__ import annotations
 
 import dataclasses
+import math
 import importlib.util
 import typing
 from pathlib import Path
@@ -18,6 +19,8 @@ from sdjax.losses.objective import ObjectiveConfig
 from sdjax.models.depth_net import MIN_SIZE, DepthNetConfig
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+#: The largest training image side (KITTI is 375 x 1242; beyond this a typo, not a run).
+MAX_SIZE = 4096
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,8 +64,8 @@ class DataConfig:
         for name in ("train_drives", "frames_per_drive", "eval_drives"):
             if getattr(self, name) < (3 if name == "frames_per_drive" else 1):
                 raise ValueError(f"config data.{name}: too small, got {getattr(self, name)}")
-        if self.semantic_noise < 0:
-            raise ValueError(f"config data.semantic_noise: must be >= 0, got {self.semantic_noise}")
+        if not (self.semantic_noise >= 0 and math.isfinite(self.semantic_noise)):
+            raise ValueError(f"config data.semantic_noise: must be a finite number >= 0, got {self.semantic_noise}")
         if self.layout not in ("raw", "odometry"):
             raise ValueError(f"config data.layout: expected 'raw' or 'odometry', got {self.layout!r}")
         if self.on_error not in ("raise", "skip"):
@@ -121,15 +124,19 @@ class TrainConfig:
                 f"config height x width: the networks halve each side seven times and need at least "
                 f"{MIN_SIZE} x {MIN_SIZE}, got {self.height} x {self.width}"
             )
-        if not self.lr > 0:
-            raise ValueError(f"config lr: must be positive, got {self.lr}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise ValueError(f"config lr: must be positive and finite, got {self.lr}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"config seed: must be an integer >= 0, got {self.seed!r}")
+        if self.height > MAX_SIZE or self.width > MAX_SIZE:
+            raise ValueError(f"config height x width: at most {MAX_SIZE} a side, got {self.height} x {self.width}")
         if not (0 <= self.b1 < 1 and 0 <= self.b2 < 1):
             raise ValueError(f"config b1, b2: must lie in [0, 1), got {self.b1}, {self.b2}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"config lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
         for name in ("pose_width", "pose_translation_scale", "pose_rotation_scale"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"config {name}: must be positive, got {getattr(self, name)}")
+            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
+                raise ValueError(f"config {name}: must be positive and finite, got {getattr(self, name)}")
 
 
 def _parse(text: str, typ, key: str):

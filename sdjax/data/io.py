@@ -16,9 +16,13 @@ def read_image(path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "image not found")
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    data = path.read_bytes()
+    # libjpeg decodes a truncated JPEG with a grey bottom and only a warning on stderr.
+    if path.suffix.lower() in (".jpg", ".jpeg") and data.rstrip(b"\x00")[-2:] != b"\xff\xd9":
+        raise DataError(path, f"truncated JPEG ({len(data)} bytes, no end-of-image marker)")
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
     if image is None:
-        raise DataError(path, f"not a readable image ({path.stat().st_size} bytes; corrupt or truncated?)")
+        raise DataError(path, f"not a readable image ({len(data)} bytes; corrupt or truncated?)")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
 
 

@@ -132,9 +132,13 @@ class KittiSource(_Source):
         lines = read_split(split, part)
         exclude = read_static_frames() if exclude_static else frozenset()
         kept, self.dropped = snippet_index(lines, self.layout.frames, exclude=exclude)
+        if self.dropped:
+            warnings.warn(f"{len(self.dropped)} of {len(lines)} split lines dropped: frame -1 or +1 is not on disk "
+                          f"(first: {self.dropped[0].where})", stacklevel=2)
         self.skipped: dict[str, str] = {}  # "split_file:line" -> why
         self._lock = threading.Lock()
         self._K: dict = {}
+        self._native: dict = {}  # (folder, side) -> (size, path) of the first frame read
         self.lines = []
         for line in kept:
             problem = self._missing(line)
@@ -171,27 +175,39 @@ class KittiSource(_Source):
     def __len__(self) -> int:
         return len(self.lines)
 
-    def _intrinsics(self, line, native: tuple[int, int]) -> np.ndarray:
+    def _intrinsics(self, line, native: tuple[int, int], path) -> np.ndarray:
+        """K at the training size for an image of size ``native`` (checked against the
+        calibration's image size, where the calibration states one)."""
         key = (line.folder, line.side, native)
         if key not in self._K:
-            K = self.layout.calibration(line.folder, line.side).K
+            calib = self.layout.calibration(line.folder, line.side)
+            if calib.image_size is not None and tuple(calib.image_size) != tuple(native):
+                raise DataError(path, f"image is {native[0]} x {native[1]} but its calibration is for "
+                                f"{calib.image_size[0]} x {calib.image_size[1]} (S_rect): K would be wrong")
+            K = calib.K
             h, w = native
             self._K[key] = np.asarray(scale_intrinsics(K, self.width / w, self.height / h), np.float32)
+        first = self._native.setdefault(key[:2], (native, path))
+        if first[0] != native:  # the odometry calibration states no size: frames of a drive must agree
+            raise DataError(path, f"image is {native[0]} x {native[1]} but {first[1]} of the same drive is "
+                                  f"{first[0][0]} x {first[0][1]}: one calibration cannot fit both")
         return self._K[key]
 
     def snippet(self, index: int):
         line = self.lines[index]
         images, labels = [], []
         for f in (line.frame - 1, line.frame, line.frame + 1):
-            image = read_image(self.layout.image_path(line.folder, f, line.side))
+            path = self.layout.image_path(line.folder, f, line.side)
+            image = read_image(path)
             native = image.shape[:2]
+            K = self._intrinsics(line, native, path)  # every frame's size is checked
             images.append(resize_image(image, self.height, self.width))
             if self.semantics:
                 lab = read_labels(self.layout.semantic_path(line.folder, f, line.side), native)
                 labels.append(resize_labels(lab, self.height, self.width))
             else:
                 labels.append(np.full((self.height, self.width), IGNORE, np.int32))
-        return np.stack(images), np.stack(labels), self._intrinsics(line, native)
+        return np.stack(images), np.stack(labels), K
 
     def _load(self, index: int):
         if self.on_error == "raise":

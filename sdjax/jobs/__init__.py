@@ -5,11 +5,11 @@
 (``sdjax predict``) and ``run_geometry_demo`` (``sdjax geometry-demo``).
 """
 
-from sdjax.jobs.evaluate import eval_depth, eval_pose, load_gt_depths, synthetic_drives
+from sdjax.jobs.evaluate import eval_depth, eval_pose, load_gt_depths, save_json, synthetic_drives
 from sdjax.jobs.geometry_demo import run_geometry_demo
 from sdjax.jobs.predict import predict_files
 from sdjax.jobs.report import main_job
 from sdjax.jobs.train import run_training
 
 __all__ = ["eval_depth", "eval_pose", "load_gt_depths", "main_job", "predict_files", "run_geometry_demo",
-           "run_training", "synthetic_drives"]
+           "run_training", "save_json", "synthetic_drives"]

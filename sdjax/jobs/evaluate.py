@@ -66,23 +66,76 @@ def _check_data(data: str) -> None:
         raise ArgumentError(f"{{data}}: expected one of {', '.join(map(repr, DATA))}", data=repr(data))
 
 
-def _save_json(path, results: dict) -> None:
+def save_json(path, results: dict) -> None:
+    """Writes ``results`` as JSON to ``path`` (folders made); nothing when ``path`` is falsy."""
     if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(results, indent=2))
+        try:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            Path(path).write_text(json.dumps(results, indent=2))
+        except OSError as e:
+            raise OSError(e.errno, f"could not write the results ({e.strerror}: {e.filename})", str(path)) from None
 
 
 def load_gt_depths(gt) -> list[np.ndarray]:
-    """A ground-truth file of ``export-gt`` or monodepth2 (``np.savez(..., data=...)``)."""
+    """A ground-truth file of ``export-gt`` or monodepth2 (``np.savez(..., data=...)``):
+    ``N`` maps ``[H, W]`` of depth in metres, 0 where unknown; each checked."""
     path = Path(gt)
     if not path.is_file():
         raise ArgumentError("{gt}: no such file", gt=path)
     try:
         data = np.load(path, allow_pickle=True, encoding="latin1")["data"]
+        maps = [np.asarray(d, np.float32) for d in data]
     except Exception as e:  # noqa: BLE001
-        raise ArgumentError(f"{{gt}}: not a ground-truth .npz with a `data` array ({type(e).__name__}: {e})",
-                            gt=path) from None
-    return [np.asarray(d, np.float32) for d in data]
+        raise ArgumentError(f"{{gt}}: not a ground-truth .npz with a `data` array of depth maps "
+                            f"({type(e).__name__}: {e})", gt=path) from None
+    if not maps:
+        raise ArgumentError("{gt}: holds no ground-truth maps", gt=path)
+    for i, d in enumerate(maps):
+        if d.ndim != 2:
+            raise ArgumentError(f"{{gt}}: map {i} has shape {d.shape}, expected [H, W]", gt=path)
+        bad = ~np.isfinite(d) | (d < 0)
+        if bad.any():
+            raise ArgumentError(f"{{gt}}: map {i} has {int(bad.sum())} pixels that are negative, nan or inf "
+                                "(depth in metres, 0 where unknown)", gt=path)
+    return maps
+
+
+def load_disparities(pred_disps, gts: Sequence[np.ndarray], *, gt="the ground truth") -> list[np.ndarray]:
+    """An ``[N, h, w]`` ``.npy`` of disparities (as monodepth2's ``--ext_disp_to_eval``) ->
+    ``N`` depth maps, checked against the ``N`` ground-truth maps first: a real numeric
+    dtype, finite, positive, and each map the shape of its ground truth up to scale
+    (``gt``: the ground truth's file, for the messages)."""
+    path = Path(pred_disps)
+    if not path.is_file():
+        raise ArgumentError("{pred_disps}: no such file", pred_disps=path)
+    try:
+        disps = np.load(path, allow_pickle=False)
+    except Exception as e:  # noqa: BLE001 - pickles, text, a renamed file: not a plain .npy array
+        raise ArgumentError(f"{{pred_disps}}: not a .npy array of disparities ({type(e).__name__}: {e})",
+                            pred_disps=path) from None
+    if not isinstance(disps, np.ndarray) or disps.ndim != 3 or 0 in disps.shape:
+        raise ArgumentError(f"{{pred_disps}}: expected [N, h, w] disparities, got shape "
+                            f"{getattr(disps, 'shape', None)}", pred_disps=path)
+    if disps.dtype == bool or not (np.issubdtype(disps.dtype, np.floating) or np.issubdtype(disps.dtype, np.integer)):
+        raise ArgumentError(f"{{pred_disps}}: expected real numbers, got dtype {disps.dtype}", pred_disps=path)
+    if len(disps) != len(gts):
+        raise ArgumentError(f"{{pred_disps}} holds {len(disps)} predictions but {{gt}} holds {len(gts)} "
+                            "ground-truth maps; they must be the same frames in the same order",
+                            pred_disps=path, gt=gt)
+    disps = disps.astype(np.float64)
+    for problem, bad in (("nan or inf", ~np.isfinite(disps)), ("<= 0 (a disparity is 1 / depth)", disps <= 0)):
+        per_image = bad.reshape(len(disps), -1).sum(1)
+        if per_image.any():
+            first = int(np.argmax(per_image > 0))
+            raise ArgumentError(f"{{pred_disps}}: {int((per_image > 0).sum())} of {len(disps)} maps have values "
+                                f"{problem}, the first is map {first} ({int(per_image[first])} pixels)",
+                                pred_disps=path)
+    h, w = disps.shape[1:]
+    for i, g in enumerate(gts):
+        if not 0.5 < (w / h) / (g.shape[1] / g.shape[0]) < 2:
+            raise ArgumentError(f"{{pred_disps}}: maps are {h} x {w} but ground-truth map {i} is {g.shape[0]} x "
+                                f"{g.shape[1]}: not the same picture (transposed?)", pred_disps=path)
+    return [1.0 / d for d in disps]
 
 
 def _synthetic_depth(model, params, config, *, drives, frames, bar, **_) -> dict:
@@ -154,17 +207,9 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
         if gt is None:
             raise ArgumentError("{pred_disps:name} needs {gt:name} (a ground-truth .npz, e.g. from "
                                 "`sdjax kitti export-gt`)", pred_disps=pred_disps, gt=gt)
-        path = Path(pred_disps)
-        if not path.is_file():
-            raise ArgumentError("{pred_disps}: no such file", pred_disps=path)
-        disps = np.load(path)
         gts = load_gt_depths(gt)
-        if len(disps) != len(gts):
-            raise ArgumentError(f"{{pred_disps}} holds {len(disps)} predictions but {{gt}} holds {len(gts)} "
-                                "ground-truth maps; they must be the same frames in the same order",
-                                pred_disps=path, gt=gt)
-        got.update(preds=[1.0 / np.maximum(np.asarray(d, np.float64), 1e-9) for d in disps], gts=gts, crop="garg",
-                   source={"predictions": str(path), "gt": str(gt)})
+        preds = load_disparities(pred_disps, gts, gt=gt)
+        got.update(preds=preds, gts=gts, crop="garg", source={"predictions": str(pred_disps), "gt": str(gt)})
     else:
         _check_data(data)
         model, params, config, step = load_trained(checkpoint)
@@ -183,7 +228,7 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
         results["range"] = D.range_statistics(preds, gts, config.depth.depth_range())
     if figure and got["images"] is not None:
         results["figure"] = _depth_figure(figure, got["images"], preds, gts, crop=crop, scaling=scaling)
-    _save_json(json_path, results)
+    save_json(json_path, results)
     return results
 
 
@@ -267,5 +312,5 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
     # The headline numbers (the JSON's top level): the mean over sequences.
     for key in ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean"):
         results[key] = float(np.mean([r[key] for r in results["sequences"].values()]))
-    _save_json(json_path, results)
+    save_json(json_path, results)
     return results

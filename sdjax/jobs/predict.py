@@ -29,6 +29,8 @@ from sdjax.visual import depth_colour, write_rgb
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+#: The largest frame predict reads (an 18000 x 6000 image would need ~9 GB on the way).
+MAX_PIXELS = 40_000_000
 
 
 def _frames(inputs) -> Iterator[tuple[str, Path, int | None]]:
@@ -57,6 +59,18 @@ def _frames(inputs) -> Iterator[tuple[str, Path, int | None]]:
         else:
             raise DataError(item, f"not an image ({', '.join(IMAGE_SUFFIXES)}), a video "
                                   f"({', '.join(VIDEO_SUFFIXES)}) or a folder of images")
+
+
+def _check_unique_names(frames) -> None:
+    """Two inputs that would write the same output file (same stem in two folders) are
+    refused before anything is computed: one would silently overwrite the other."""
+    seen: dict[str, Path] = {}
+    for name, path, index in frames:
+        where = path if index is None else Path(f"{path}#{index}")
+        if name in seen and seen[name] != where:
+            raise ArgumentError(f"{{inputs:name}}: {seen[name]} and {where} would both write {name}_depth.npy; "
+                                "predict them into separate output folders, or rename one", inputs=None)
+        seen[name] = where
 
 
 class _Video:
@@ -94,7 +108,10 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                             "%06d.png per frame), or use a checkpoint trained with depth.semantic_encoder=false",
                             checkpoint=checkpoint, semantics=None)
     frames = list(_frames(inputs))
+    _check_unique_names(frames)
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ArgumentError("{out}: exists and is not a folder", out=out)
     out.mkdir(parents=True, exist_ok=True)
     video = _Video()
     written = []
@@ -104,6 +121,9 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
         images, labels, sizes = [], [], []
         for name, path, index in chunk:
             image = read_image(path) if index is None else video.read(path, index)
+            if image.shape[0] * image.shape[1] > MAX_PIXELS:
+                raise DataError(path, f"{image.shape[0]} x {image.shape[1]} pixels is more than sdjax predict "
+                                      f"handles ({MAX_PIXELS // 10**6} megapixels); downscale it first")
             sizes.append(image.shape[:2])
             images.append(resize_image(image, config.height, config.width))
             if needs_semantics:

@@ -15,6 +15,7 @@ Batch it with ``jax.vmap(functools.partial(objective, config=config))``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 
 import jax
@@ -108,6 +109,14 @@ class ObjectiveConfig:
         unknown = [t for t in self.terms if t not in TERMS]
         if unknown or not self.terms:
             raise ValueError(f"ObjectiveConfig.terms: expected a non-empty subset of {TERMS}, got {self.terms!r}")
+        for name in ("b", "h", "alpha", "w_img", "w_ss", "w_3d", "w_road", "w_smooth", "noise_scale"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"ObjectiveConfig.{name}: must be a finite number, got {getattr(self, name)}")
+        bad = [c for c in self.road_classes if not 0 <= c < sem.NUM_CLASSES]
+        if bad or not self.road_classes:
+            raise ValueError(f"ObjectiveConfig.road_classes: expected trainIds in 0..{sem.NUM_CLASSES - 1} "
+                             f"({', '.join(f'{i} {n}' for i, n in enumerate(sem.CLASSES[:2]))}, ...), got "
+                             f"{tuple(self.road_classes)!r}")
         if self.b <= 1.0:
             raise ValueError(f"ObjectiveConfig.b: must exceed every re (which is <= 1), got {self.b}")
         if self.h <= 0:

@@ -71,8 +71,11 @@ class DepthNetConfig:
     conv_impl: str = "auto"
 
     def __post_init__(self):
-        if self.width <= 0:
-            raise ValueError(f"DepthNetConfig.width: must be positive, got {self.width}")
+        if not (self.width > 0 and math.isfinite(self.width)):
+            raise ValueError(f"DepthNetConfig.width: must be positive and finite, got {self.width}")
+        for name in ("alpha", "beta", "min_depth", "max_depth", "init_depth"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"DepthNetConfig.{name}: must be a finite number, got {getattr(self, name)}")
         if len(self.first_kernels) != 4 or any(k < 1 or k % 2 == 0 for k in self.first_kernels):
             raise ValueError(f"DepthNetConfig.first_kernels: expected four odd sizes, got {self.first_kernels}")
         if self.disp_mapping not in ("sfmlearner", "monodepth2"):

@@ -5,12 +5,13 @@ key) and, as JSON, the config and the data position (the step: batches are a pur
 function of it, see ``sdjax.data.pipeline``). Orbax writes each checkpoint into a
 temporary folder and renames it when complete, so a run killed in the middle of a save
 leaves no half-written checkpoint behind; one that is damaged after the fact (a missing
-or garbled file) fails to restore, and ``restore_latest`` falls back to the one before,
-with a warning.
+or garbled file) fails to restore, and ``restore_latest`` moves it aside and falls back to
+the one before, with a warning (``load_trained``, read-only, falls back without moving).
 """
 
 from __future__ import annotations
 
+import shutil
 import warnings
 from pathlib import Path
 
@@ -49,14 +50,31 @@ class Checkpoints:
         return _restore(self.manager, step, like)
 
     def restore_latest(self, like: TrainState) -> tuple[TrainState, dict] | None:
-        """The newest checkpoint that restores; older ones are tried if it is damaged."""
+        """The newest checkpoint that restores; older ones are tried if it is damaged.
+
+        A damaged checkpoint is moved aside, whole, to ``<directory>.damaged/<step>`` (kept
+        for inspection, out of Orbax's way), so the step it held is saved again when the
+        run redoes it.
+        """
         for step in reversed(self.steps()):
             try:
                 return self.restore(step, like)
             except Exception as e:  # noqa: BLE001 - any failure to read means "damaged"
+                moved = self._move_aside(step)
                 warnings.warn(f"checkpoint {self.directory / str(step)} could not be restored ({type(e).__name__}: "
-                              f"{str(e)[:200]}); falling back to an earlier one", stacklevel=2)
+                              f"{str(e)[:200]}); moved to {moved}, falling back to an earlier one", stacklevel=2)
         return None
+
+    def _move_aside(self, step: int) -> Path:
+        aside = self.directory.with_name(self.directory.name + ".damaged")
+        aside.mkdir(exist_ok=True)
+        target = aside / str(step)
+        n = 1
+        while target.exists():
+            target, n = aside / f"{step}.{n}", n + 1
+        shutil.move(str(self.directory / str(step)), target)
+        self.manager.reload()
+        return target
 
     def close(self) -> None:
         self.manager.wait_until_finished()
@@ -88,18 +106,32 @@ def load_trained(checkpoint: str | Path) -> tuple[Model, dict, TrainConfig, int]
         if not steps:
             raise ArgumentError("{checkpoint}: holds no checkpoint (expected a training workdir or its "
                                 "checkpoints/ folder, as written by `sdjax train`)", checkpoint=path)
-        try:
-            meta = manager.restore(steps[-1], args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-            config = from_dict(meta["config"])
-        except Exception as e:  # noqa: BLE001 - anything unreadable here is "not ours"
-            raise ArgumentError(f"{{checkpoint}}: step {steps[-1]} is not an sdjax checkpoint (no readable config: "
-                                f"{type(e).__name__}: {str(e)[:200]})", checkpoint=path) from None
-        model, like = create(config)
-        try:
-            state, _ = _restore(manager, steps[-1], like)
-        except Exception as e:  # noqa: BLE001
-            raise ArgumentError(f"{{checkpoint}}: step {steps[-1]} does not hold the model its config describes "
-                                f"({type(e).__name__}: {str(e)[:300]})", checkpoint=path) from None
+        first_error = None
+        for step in reversed(steps):
+            try:
+                model, state, config = _load_step(manager, step, path)
+            except ArgumentError as e:
+                first_error = first_error or e
+                continue
+            if first_error is not None:
+                warnings.warn(f"{first_error}; using step {step}, the newest checkpoint that restores", stacklevel=2)
+            return model, state.params, config, int(step)
+        raise first_error
     finally:
         manager.close()
-    return model, state.params, config, int(steps[-1])
+
+
+def _load_step(manager, step: int, path: Path) -> tuple[Model, TrainState, TrainConfig]:
+    try:
+        meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        config = from_dict(meta["config"])
+    except Exception as e:  # noqa: BLE001 - anything unreadable here is "not ours"
+        raise ArgumentError(f"{{checkpoint}}: step {step} is not an sdjax checkpoint (no readable config: "
+                            f"{type(e).__name__}: {str(e)[:200]})", checkpoint=path) from None
+    model, like = create(config)
+    try:
+        state, _ = _restore(manager, step, like)
+    except Exception as e:  # noqa: BLE001
+        raise ArgumentError(f"{{checkpoint}}: step {step} does not hold the model its config describes "
+                            f"({type(e).__name__}: {str(e)[:300]})", checkpoint=path) from None
+    return model, state, config

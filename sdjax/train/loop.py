@@ -22,9 +22,13 @@ saves a checkpoint and exits.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
+import os
 import signal
+import socket
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -34,6 +38,7 @@ from tqdm.auto import tqdm
 
 from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.data.pipeline import Prefetcher, make_source
+from sdjax.errors import ArgumentError
 from sdjax.train.checkpoint import Checkpoints
 from sdjax.models import predict_depths
 from sdjax.train.state import create
@@ -56,12 +61,30 @@ def _check_resumable(saved: dict, config: TrainConfig, where: Path) -> None:
             )
 
 
-def _rewrite_metrics(path: Path, upto: int) -> None:
-    """Drops log lines past the step we resume from (a killed run may have logged them)."""
+def _rewrite_metrics(path: Path, upto: int) -> list[dict]:
+    """Drops log lines past the step we resume from (a killed run may have logged them) and
+    lines that do not parse (a write torn by a kill or a full disk), with a warning;
+    returns the rows kept."""
     if not path.exists():
-        return
-    keep = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= upto]
+        return []
+    keep, rows, torn = [], [], []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            step = int(row["step"])
+        except (ValueError, KeyError, TypeError):
+            torn.append(number)
+            continue
+        if step <= upto:
+            keep.append(line)
+            rows.append(row)
+    if torn:
+        warnings.warn(f"{path}: dropped {len(torn)} unreadable line(s) (line {', '.join(map(str, torn[:5]))}; a torn "
+                      "write?)", stacklevel=3)
     path.write_text("".join(line + "\n" for line in keep))
+    return rows
 
 
 def _depth_picture(path: Path, image: np.ndarray, depth: np.ndarray) -> None:
@@ -106,6 +129,33 @@ def _report_skipped(source, workdir: Path, last: dict) -> None:
 
 
 @contextlib.contextmanager
+def _workdir_lock(workdir: Path):
+    """Holds an exclusive lock on ``workdir`` for the run: a second ``train`` on the same
+    folder stops at once, saying which process holds it (two runs would interleave their
+    checkpoints and logs). The lock is the OS's (``flock``): it ends with the process,
+    even after ``kill -9``."""
+    path = workdir / ".lock"
+    handle = path.open("a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        raise ArgumentError(f"{{workdir}} is in use by another training run ({holder}); wait for it to finish "
+                            "or use another workdir", workdir=workdir) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"pid {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}")
+    handle.flush()
+    try:
+        yield
+    finally:
+        fcntl.flock(handle, fcntl.LOCK_UN)
+        handle.close()
+
+
+@contextlib.contextmanager
 def _sigint_flag():
     flag = {"stop": False}
 
@@ -124,20 +174,35 @@ def _sigint_flag():
 
 
 def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = True, source=None) -> dict:
-    """Trains (or resumes) ``config`` in ``workdir``; returns the last logged metrics."""
+    """Trains (or resumes) ``config`` in ``workdir``; returns the last logged metrics.
+
+    A run already at ``config.steps`` (or past it) trains nothing and returns its last
+    logged metrics with ``"already_done": True``. One run per workdir at a time (a lock).
+    """
     workdir = Path(workdir)
+    if workdir.exists() and not workdir.is_dir():
+        raise ArgumentError("{workdir}: exists and is not a folder", workdir=workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    (workdir / "config.json").write_text(json.dumps(to_dict(config), indent=2))
-    source = source or make_source(config, show_progress=show_progress)
+    lock = _workdir_lock(workdir) if jax.process_index() == 0 else contextlib.nullcontext()
+    with lock:
+        return _train(config, workdir, show_progress=show_progress, source=source)
+
+
+def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source) -> dict:
     model, state = create(config)
     ckpt = Checkpoints(workdir / "checkpoints", config)
     restored = ckpt.restore_latest(state)
     if restored is not None:
         _check_resumable(restored[1]["config"], config, ckpt.directory)
         state = restored[0]
+    (workdir / "config.json").write_text(json.dumps(to_dict(config), indent=2))  # after the check: never a rejected one
     start = int(jax.device_get(state.step))
     metrics_path = workdir / "metrics.jsonl"
-    _rewrite_metrics(metrics_path, start)
+    logged = _rewrite_metrics(metrics_path, start)
+    if start >= config.steps:
+        ckpt.close()
+        return {**(logged[-1] if logged else {"step": start}), "already_done": True}
+    source = source or make_source(config, show_progress=show_progress)
     m = mesh()
     state = replicate(state, m)  # placed once; the jitted step keeps it where it is
     step_fn = make_train_step(model)
@@ -181,7 +246,8 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
                 if save_now:
                     ckpt.save(state)
                 if sigint["stop"]:
-                    ckpt.save(state, force=True)
+                    if not save_now:  # this step's checkpoint may already be on its way
+                        ckpt.save(state, force=True)
                     ckpt.wait()
                     raise Interrupted(f"interrupted at step {step}; checkpoint saved in {ckpt.directory}")
         if int(jax.device_get(state.step)) not in ckpt.steps():

@@ -212,3 +212,20 @@ def test_config_errors_name_the_field(kitti_export):
     assert isinstance(src.layout, open_layout(kitti_export[0], "odometry").__class__) and len(src) == 5
     with pytest.raises(DataError, match=r"KITTI root folder not found"):
         P.make_source(dataclasses.replace(config, data=dataclasses.replace(config.data, root="/nonexistent")))
+
+
+def test_an_image_of_another_size_than_its_calibration_is_refused(kitti_copy):
+    lines = read_split(kitti_copy / "splits" / "synthetic")
+    path = KittiRaw(kitti_copy).image_path(lines[0].folder, lines[0].frame, "l")
+    cv2.imwrite(str(path), np.zeros((H // 2, W // 2, 3), np.uint8))
+    src = _source(kitti_copy, semantics=False)
+    with pytest.raises(DataError, match=rf"{path}: image is {H // 2} x {W // 2} but its calibration is for {H} x {W}"):
+        src.snippet(0)
+
+
+def test_dropped_lines_are_counted_aloud(kitti_copy):
+    lines = read_split(kitti_copy / "splits" / "synthetic")
+    KittiRaw(kitti_copy).image_path(lines[0].folder, lines[0].frame - 1, "l").unlink()
+    with pytest.warns(UserWarning, match=r"1 of \d+ split lines dropped: frame -1 or \+1 is not on disk"):
+        src = _source(kitti_copy, semantics=False)
+    assert len(src.dropped) == 1

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -110,6 +111,22 @@ def test_predict_bad_inputs(trained, test_frames, tmp_path, capsys):
     err = _usage_error(["predict", str(bad), "--checkpoint", str(trained), "--semantics", str(folder / "semantics"),
                         "--out", str(tmp_path)], capsys)
     assert f"{bad}: not a readable image" in err
+    # Two folders with the same file names: refused before anything is written.
+    twin = tmp_path / "twin"
+    shutil.copytree(folder / "images", twin)
+    err = _usage_error(["predict", images, str(twin), "--checkpoint", str(trained), "--semantics",
+                        str(folder / "semantics"), "--out", str(tmp_path / "clash")], capsys)
+    assert "would both write f0_depth.npy" in err and not list((tmp_path / "clash").glob("*.npy"))
+
+
+def test_predict_refuses_images_too_large_to_handle(trained, test_frames, tmp_path, capsys, monkeypatch):
+    from sdjax.jobs import predict
+
+    folder, _ = test_frames
+    monkeypatch.setattr(predict, "MAX_PIXELS", 100)
+    err = _usage_error(["predict", str(folder / "images" / "f0.png"), "--checkpoint", str(trained), "--semantics",
+                        str(folder / "semantics"), "--out", str(tmp_path)], capsys)
+    assert "f0.png" in err and "more than sdjax predict handles" in err
 
 
 def test_checkpoint_of_another_model(tmp_path, capsys):

@@ -15,7 +15,7 @@ import pytest
 
 from sdjax.config import load_config, override
 from sdjax.data.pipeline import SyntheticSource
-from sdjax.train import Checkpoints, NonFiniteError, create, train
+from sdjax.train import Checkpoints, NonFiniteError, create, load_trained, train
 from tests.train.tiny import CONFIG_FILE, TINY
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -94,8 +94,30 @@ def test_damaged_latest_checkpoint_falls_back_with_a_warning(tmp_path):
     ckpt = Checkpoints(tmp_path, TINY)
     with pytest.warns(UserWarning, match="could not be restored"):
         restored, meta = ckpt.restore_latest(state)
-    ckpt.close()
     assert int(restored.step) == 1 and meta["step"] == 1
+    # The damaged one is kept, out of the way, and the redone step 2 is really saved.
+    assert (tmp_path.with_name(tmp_path.name + ".damaged") / "2" / "state").is_dir() and ckpt.steps() == [1]
+    assert ckpt.save(restored.replace(step=np.int32(2)))
+    ckpt.wait()
+    again, _ = ckpt.restore_latest(state)
+    ckpt.close()
+    assert int(again.step) == 2
+
+
+def test_training_after_a_damaged_checkpoint_saves_the_redone_step_and_inference_falls_back(tmp_path):
+    run = tmp_path / "run"
+    train(dataclasses.replace(TINY, steps=4, checkpoint_every=1), run, show_progress=False)
+    for f in (run / "checkpoints" / "4" / "state").rglob("*"):
+        if f.is_file():
+            f.write_bytes(b"garbage")
+    with pytest.warns(UserWarning, match="step 4 does not hold .*using step 3"):
+        _, _, _, step = load_trained(run)
+    assert step == 3
+    with pytest.warns(UserWarning, match="could not be restored"):
+        last = train(dataclasses.replace(TINY, steps=4, checkpoint_every=1), run, show_progress=False)
+    assert last["step"] == 4
+    _, _, _, step = load_trained(run)  # no warning: step 4 was saved again
+    assert step == 4
 
 
 class _PoisonedSource:
@@ -157,8 +179,10 @@ def test_cli_reports_bad_config_and_unknown_names(tmp_path):
 def test_ctrl_c_saves_a_checkpoint_and_exits(tmp_path):
     config_file = tmp_path / "tiny.py"
     config_file.write_text(CONFIG_FILE)
-    run = subprocess.Popen(_cli(tmp_path / "run", config_file), cwd=ROOT, env=dict(os.environ, JAX_ENABLE_X64="0"),
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A checkpoint every step: Ctrl-C lands on a step whose checkpoint is already being saved.
+    run = subprocess.Popen(_cli(tmp_path / "run", config_file, "--set", "checkpoint_every=1"), cwd=ROOT,
+                           env=dict(os.environ, JAX_ENABLE_X64="0"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
     log = tmp_path / "run" / "metrics.jsonl"
     _signal_after_step(run, log, 2, signal.SIGINT)
     _, err = run.communicate(timeout=120)

@@ -23,9 +23,10 @@ def convert_labels(input_dir: str | Path, out_dir: str | Path, *, show_progress:
     files = sorted(src.rglob("*.png")) if src.is_dir() else []
     if not files:
         raise ArgumentError("{input_dir}: no .png label maps found", input_dir=src)
-    if dst.resolve() == src.resolve():
-        raise ArgumentError("{out_dir} is {input_dir:name}: converting in place would overwrite the labelIds; "
-                            "choose another output folder", out_dir=dst, input_dir=src)
+    if dst.resolve() == src.resolve() or src.resolve() in dst.resolve().parents:
+        raise ArgumentError("{out_dir} is or lies inside {input_dir:name}: converting in place would overwrite the "
+                            "labelIds (and a second run would read trainIds as labelIds); choose another output folder",
+                            out_dir=dst, input_dir=src)
     written = []
     for path in tqdm(files, desc="convert labels", unit="map", disable=not show_progress):
         labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)

@@ -135,6 +135,10 @@ def open_layout(root, layout: str, *, semantic_pattern: str | None = None) -> _L
     raise ValueError(f"KITTI layout: expected 'raw' or 'odometry', got {layout!r}")
 
 
+#: How far from orthonormal a pose file's rotation may be (KITTI's files print 6 digits).
+ROTATION_TOLERANCE = 1e-3
+
+
 def read_poses(path) -> np.ndarray:
     """A KITTI pose file (one row-major 3x4 matrix per line) -> ``[N, 4, 4]`` float64."""
     path = Path(path)
@@ -150,6 +154,13 @@ def read_poses(path) -> np.ndarray:
             raise DataError(path, f"expected 12 numbers, got {text.strip()[:80]!r}", line=i) from None
         if len(values) != 12:
             raise DataError(path, f"expected 12 numbers (a 3x4 matrix), got {len(values)}", line=i)
+        if not np.all(np.isfinite(values)):
+            raise DataError(path, "pose has a non-finite number (nan or inf)", line=i)
+        R = np.asarray(values).reshape(3, 4)[:, :3]
+        error = np.abs(R.T @ R - np.eye(3)).max()
+        if error > ROTATION_TOLERANCE or np.linalg.det(R) <= 0:
+            raise DataError(path, f"the 3x3 part is not a rotation (|R^T R - I| = {error:.2g}, det {np.linalg.det(R):.3g}; "
+                                  f"expected orthonormal within {ROTATION_TOLERANCE}, det +1)", line=i)
         rows.append(values)
     if not rows:
         raise DataError(path, "pose file is empty")

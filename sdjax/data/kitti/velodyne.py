@@ -38,6 +38,8 @@ def load_velodyne_points(path) -> np.ndarray:
     if not path.is_file():
         raise DataError(path, "velodyne scan not found")
     raw = np.fromfile(path, dtype=np.float32)
+    if raw.size == 0:
+        raise DataError(path, "empty velodyne scan (0 points): a scan always has points; truncated copy?")
     if raw.size % 4:
         raise DataError(path, f"expected float32 quadruples (x, y, z, reflectance), got {raw.size} floats")
     return raw.reshape(-1, 4)
@@ -105,6 +107,8 @@ def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str =
         data = np.empty(len(maps), dtype=object)
         data[:] = maps
     out = Path(out)
+    if out.suffix != ".npz":  # numpy would append it anyway: say the name it really writes
+        out = out.with_name(out.name + ".npz")
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out, data=data, files=np.array([f"{l.folder} {l.frame} {l.side}" for l in lines]))
     return out

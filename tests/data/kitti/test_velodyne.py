@@ -84,6 +84,9 @@ def test_bad_velodyne_file(tmp_path):
     np.zeros(7, np.float32).tofile(path)
     with pytest.raises(DataError, match=r"0000000000.bin: expected float32 quadruples .* got 7 floats"):
         load_velodyne_points(path)
+    path.write_bytes(b"")
+    with pytest.raises(DataError, match=r"0000000000.bin: empty velodyne scan"):
+        load_velodyne_points(path)
 
 
 def test_export_gt_cli_writes_one_map_per_test_frame_in_order(kitti_export, tmp_path):
@@ -91,8 +94,9 @@ def test_export_gt_cli_writes_one_map_per_test_frame_in_order(kitti_export, tmp_
     split = root / "splits" / "synthetic" / "test_files.txt"
     out = tmp_path / "gt_depths.npz"
     run = subprocess.run([sys.executable, "-m", "sdjax", "kitti", "export-gt", "--root", str(root), "--split",
-                          str(split), "--out", str(out)], capture_output=True, text=True, timeout=300)
+                          str(split), "--out", str(out.with_suffix(""))], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
+    assert f"to {out}" in run.stdout  # the name numpy really writes, .npz appended
     saved = np.load(out, allow_pickle=True)
     lines = read_split(split)
     assert saved["data"].shape == (len(lines), H, W)
