@@ -125,11 +125,16 @@ def cases(base: Path) -> list[Case]:
         line = read_split(root / "splits" / "synthetic")[k]
         return KittiRaw(root).image_path(line.folder, line.frame, "l")
 
+    def test_scan(root: Path) -> Path:
+        line = read_split(root / "splits" / "synthetic", "test")[0]
+        return KittiRaw(root).velodyne_path(line.folder, line.frame)
+
     def kitti_train(d, damage=None, extra=()):
         root = copy_data(d)
         if damage:
             damage(root)
-        return ["train", *TINY, "--set", "steps=2", "--set", "data.source=kitti", "--set", f"data.root={root}",
+        # 8 steps of 2: more than an epoch of the split, so the damaged snippet is drawn.
+        return ["train", *TINY, "--set", "steps=8", "--set", "data.source=kitti", "--set", f"data.root={root}",
                 "--set", f"data.split={root / 'splits' / 'synthetic'}", *extra, "--workdir", d / "w", "--no-progress"]
 
     def resumed_ok(d, r):
@@ -290,7 +295,7 @@ def cases(base: Path) -> list[Case]:
              split / "test_files.txt", "--out", d / "mygt", "--no-progress"], "ok",
              check=lambda d, r: None if (d / "mygt.npz").is_file() and "mygt.npz" in r.stdout else "wrong: name"),
         Case("export-gt: empty scan", lambda d: (lambda root: (
-             next(root.rglob("velodyne_points/data/*.bin")).write_bytes(b""),
+             test_scan(root).write_bytes(b""),
              ["kitti", "export-gt", "--root", root, "--split", root / "splits" / "synthetic" / "test_files.txt",
               "--out", d / "gt.npz", "--no-progress"])[1])(copy_data(d)), "error", lambda d: [".bin"]),
         Case("help: no literal %%", lambda d: ["eval", "pose", "--help"], "ok",
@@ -303,6 +308,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--workdir", default="runs/probe", help="scratch folder (emptied first; default: runs/probe)")
     p.add_argument("--json", help="write the cases and counts here")
+    p.add_argument("--only", nargs="+", metavar="TEXT", help="run only the cases whose name contains one of these")
     args = p.parse_args()
     base = Path(args.workdir).resolve()
     shutil.rmtree(base, ignore_errors=True)
@@ -316,6 +322,8 @@ def main() -> int:
         return 2
     rows = []
     for i, case in enumerate(cases(base)):
+        if args.only and not any(t in case.name for t in args.only):
+            continue
         d = base / "cases" / f"{i:02d}"
         d.mkdir(parents=True)
         r = _run(case.argv(d))

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from sdjax.cli import main
-from sdjax.config import load_config
 from sdjax.data.errors import DataError
 from sdjax.data.io import read_image
 from sdjax.data.kitti import convert_labels, read_poses
@@ -143,21 +142,6 @@ def test_truncated_jpeg_and_empty_files_name_the_file(tmp_path):
     (tmp_path / "empty.png").write_bytes(b"")
     with pytest.raises(DataError, match=r"empty.png: not a readable image \(0 bytes"):
         read_image(tmp_path / "empty.png")
-
-
-@pytest.mark.parametrize("assignment,match", [
-    ("loss.road_classes=0,99", r"road_classes: expected trainIds in 0..18"),
-    ("lr=inf", "config lr: must be positive and finite"),
-    ("loss.w_ss=nan", "w_ss: must be a finite number"),
-    ("seed=-1", "config seed: must be an integer >= 0"),
-    ("pose_width=nan", "config pose_width: must be positive and finite"),
-    ("width=100000", "at most 4096 a side"),
-    ("depth.width=nan", "DepthNetConfig.width: must be positive and finite"),
-    ("data.semantic_noise=nan", "data.semantic_noise: must be a finite number"),
-])
-def test_config_values_are_checked_naming_the_key(assignment, match):
-    with pytest.raises(ValueError, match=match):
-        load_config("synthetic_small", [assignment])
 
 
 # --- tracebacks and unclear errors ----------------------------------------------------------

@@ -149,6 +149,15 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
     ("depth.width=abc", "depth.width=abc: expected a value of type float"),
     ("loss.terms=img,flow", "ObjectiveConfig.terms"),
     ("depth=3", "is a group"),
+    # Values that used to pass (issue 17): each now names its key.
+    ("loss.road_classes=0,99", r"road_classes: expected trainIds in 0..18"),
+    ("lr=inf", "config lr: must be positive and finite"),
+    ("loss.w_ss=nan", "w_ss: must be a finite number"),
+    ("seed=-1", "config seed: must be an integer >= 0"),
+    ("pose_width=nan", "config pose_width: must be positive and finite"),
+    ("width=100000", "at most 4096 a side"),
+    ("depth.width=nan", "DepthNetConfig.width: must be positive and finite"),
+    ("data.semantic_noise=nan", "data.semantic_noise: must be a finite number"),
 ])
 def test_bad_config_values_are_named_before_anything_compiles(assignment, match):
     with pytest.raises(ValueError, match=match):
