@@ -50,6 +50,10 @@ def test_convert_labels_refuses_to_convert_in_place_or_into_its_input(tmp_path):
         with pytest.raises(ArgumentError, match="is or lies inside"):
             convert_labels(src, out, show_progress=False)
     np.testing.assert_array_equal(cv2.imread(str(src / "a.png"), cv2.IMREAD_UNCHANGED), [[7, 26]])
+    convert_labels(src, tmp_path / "train", show_progress=False)
+    with pytest.raises(ArgumentError, match="look like trainIds already"):
+        convert_labels(tmp_path / "train", tmp_path / "again", show_progress=False)
+    assert not (tmp_path / "again").exists()
 
 
 def test_a_second_training_run_on_the_same_workdir_is_refused(tmp_path):
