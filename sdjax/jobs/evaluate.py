@@ -24,7 +24,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
-from sdjax.data.kitti import KittiOdometry, KittiRaw, export_gt_depths, read_poses, read_split
+from sdjax.data.kitti import KittiOdometry, KittiRaw, export_gt_depths, read_poses, read_split, read_trajectory
 from sdjax.data.synthetic.dataset import SplitSpec, SyntheticDrive, make_split
 from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
@@ -280,7 +280,15 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
         if gt is None:
             raise ArgumentError("{pred:name} needs {gt:name} (the ground-truth poses in KITTI format)", pred=pred,
                                 gt=gt)
-        T_pred, T_gt = read_poses(pred), read_poses(gt)
+        frames, T_pred = read_trajectory(pred)
+        T_gt = read_poses(gt)
+        if frames is not None:  # kitti-odom-eval's 13 columns: score against the frames it names
+            if frames[-1] >= len(T_gt):
+                raise ArgumentError(f"{{pred}} names frame {frames[-1]} but {{gt}} has {len(T_gt)} poses",
+                                    pred=pred, gt=gt)
+            if len(frames) < 3:
+                raise ArgumentError(f"{{pred}}: {len(frames)} poses; at least 3 are needed", pred=pred)
+            T_gt = T_gt[frames]
         if len(T_pred) != len(T_gt):
             raise ArgumentError(f"{{pred}} has {len(T_pred)} poses but {{gt}} has {len(T_gt)}; one pose per frame "
                                 "in both", pred=pred, gt=gt)

@@ -190,3 +190,4 @@ def test_short_trajectories_explain_their_nan_kitti_errors(tmp_path):
 def test_help_texts_have_no_literal_percent_escapes():
     run = _cli("eval", "pose", "--help")
     assert run.returncode == 0 and "%%" not in run.stdout and "t_err %" in run.stdout
+

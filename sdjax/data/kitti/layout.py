@@ -141,19 +141,42 @@ ROTATION_TOLERANCE = 1e-3
 
 def read_poses(path) -> np.ndarray:
     """A KITTI pose file (one row-major 3x4 matrix per line) -> ``[N, 4, 4]`` float64."""
+    frames, T = read_trajectory(path, frame_index=False)
+    return T
+
+
+def read_trajectory(path, *, frame_index: bool | None = None) -> tuple[np.ndarray | None, np.ndarray]:
+    """A trajectory in KITTI's format -> ``(frames [N] int or None, T_w_c [N, 4, 4] float64)``.
+
+    Reads KITTI's 12 numbers per line (every frame, in order: ``frames`` is None) and the
+    13 of kitti-odom-eval and DF-VO (the frame index, then the 3x4 matrix; possibly a
+    subset of the frames, strictly increasing). ``frame_index=None`` accepts either (the
+    same count on every line); True or False requires one. Each rotation is checked.
+    """
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "pose file not found")
-    rows = []
+    rows, frames, width = [], [], None
+    allowed = {None: (12, 13), False: (12,), True: (13,)}[frame_index]
+    expected = " or ".join(f"{n} numbers" for n in allowed)
     for i, text in enumerate(path.read_text().splitlines(), start=1):
         if not text.strip():
             continue
         try:
             values = [float(x) for x in text.split()]
         except ValueError:
-            raise DataError(path, f"expected 12 numbers, got {text.strip()[:80]!r}", line=i) from None
-        if len(values) != 12:
-            raise DataError(path, f"expected 12 numbers (a 3x4 matrix), got {len(values)}", line=i)
+            raise DataError(path, f"expected {expected}, got {text.strip()[:80]!r}", line=i) from None
+        if len(values) not in allowed or (width is not None and len(values) != width):
+            what = f"the {width} of the lines before" if width is not None else expected
+            raise DataError(path, f"expected {what} (a 3x4 matrix{', frame index first' if 13 in allowed else ''}), "
+                                  f"got {len(values)}", line=i)
+        width = len(values)
+        if width == 13:
+            if values[0] != int(values[0]) or values[0] < 0 or (frames and values[0] <= frames[-1]):
+                raise DataError(path, f"frame index {values[0]:g}: expected an integer >= 0, above the line "
+                                      "before's", line=i)
+            frames.append(int(values[0]))
+            values = values[1:]
         if not np.all(np.isfinite(values)):
             raise DataError(path, "pose has a non-finite number (nan or inf)", line=i)
         R = np.asarray(values).reshape(3, 4)[:, :3]
@@ -166,4 +189,4 @@ def read_poses(path) -> np.ndarray:
         raise DataError(path, "pose file is empty")
     T = np.tile(np.eye(4), (len(rows), 1, 1))
     T[:, :3] = np.asarray(rows).reshape(-1, 3, 4)
-    return T
+    return (np.asarray(frames) if width == 13 else None), T
