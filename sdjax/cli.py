@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from sdjax.config import available_configs, load_config
-from sdjax.data.kitti import KittiRaw, convert_labels, export_gt_depths, read_split
+from sdjax.data.kitti import KittiRaw, convert_labels, export_gt_depths, lidar_overlay, read_split
 from sdjax.data.synthetic.export import export
 from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
@@ -129,6 +129,12 @@ def _kitti_export_gt(args: argparse.Namespace) -> int:
     out = export_gt_depths(KittiRaw(args.root), lines, args.out, depth=args.depth, pixel=args.pixel,
                            show_progress=not args.no_progress)
     print(f"wrote {len(lines)} ground-truth depth maps to {out}")
+    return 0
+
+
+def _kitti_overlay(args: argparse.Namespace) -> int:
+    out = lidar_overlay(KittiRaw(args.root), args.drive, args.frame, args.out, side=args.side)
+    print(f"wrote {out}")
     return 0
 
 
@@ -265,6 +271,18 @@ def _add_kitti(sub) -> None:
                    help="kitti: round(u) - 1 as monodepth2 (default); centre: round(u)")
     _progress(p)
     p.set_defaults(func=_kitti_export_gt)
+    p = kitti_sub.add_parser(
+        "overlay",
+        help="the LiDAR scan of a raw frame drawn over its image (a calibration check)",
+        description="Projects the velodyne scan of one frame into the camera (the calibration's P_rect, R_rect, "
+        "velo-to-cam) and draws the points over the image, coloured by depth (near red, far blue), as a PNG.",
+    )
+    p.add_argument("--root", required=True, help="KITTI raw folder (holding <date>/<date>_drive_<id>_sync)")
+    p.add_argument("--drive", required=True, help="the drive folder, e.g. 2011_09_26/2011_09_26_drive_0009_sync")
+    p.add_argument("--frame", type=int, required=True, help="frame number")
+    p.add_argument("--side", choices=("l", "r"), default="l", help="l: camera 2 (default), r: camera 3")
+    p.add_argument("--out", required=True, help="output PNG")
+    p.set_defaults(func=_kitti_overlay)
     p = kitti_sub.add_parser(
         "convert-labels",
         help="convert Cityscapes labelId maps to the trainId maps the pipeline reads",

@@ -19,6 +19,8 @@ from sdjax.losses.objective import ObjectiveConfig
 from sdjax.models.depth_net import MIN_SIZE, DepthNetConfig
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+#: The values of ``data.semantics``.
+SEMANTICS = ("maps", "none")
 #: The largest training image side (KITTI is 375 x 1242; beyond this a typo, not a run).
 MAX_SIZE = 4096
 
@@ -57,6 +59,10 @@ class DataConfig:
     # "raise": stop at the first unreadable file; "skip": skip such snippets, count them
     # and report the count at the end of the run.
     on_error: str = "raise"
+    # "maps": precomputed semantic maps are read (the paper); "none": there are none (no
+    # segmentation model at hand), so the semantic encoder, the mismatch mask M, L_ss and
+    # L_road are all turned off, consistently (TrainConfig does it and train() says so).
+    semantics: str = "maps"
 
     def __post_init__(self):
         if self.source not in ("synthetic", "kitti"):
@@ -70,6 +76,8 @@ class DataConfig:
             raise ValueError(f"config data.layout: expected 'raw' or 'odometry', got {self.layout!r}")
         if self.on_error not in ("raise", "skip"):
             raise ValueError(f"config data.on_error: expected 'raise' or 'skip', got {self.on_error!r}")
+        if self.semantics not in SEMANTICS:
+            raise ValueError(f"config data.semantics: expected one of {SEMANTICS}, got {self.semantics!r}")
         for name in ("workers", "prefetch"):
             if getattr(self, name) < 1:
                 raise ValueError(f"config data.{name}: must be at least 1, got {getattr(self, name)}")
@@ -137,6 +145,21 @@ class TrainConfig:
         for name in ("pose_width", "pose_translation_scale", "pose_rotation_scale"):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise ValueError(f"config {name}: must be positive and finite, got {getattr(self, name)}")
+        if self.data.semantics == "none":
+            # Frozen, so the map-free consequences are set here, once, for every reader of
+            # the config (the step, the checkpoint's copy, inference).
+            terms = tuple(t for t in self.loss.terms if t not in ("ss", "road"))
+            if not terms:
+                raise ValueError(f"config data.semantics=none: loss.terms {self.loss.terms} has only semantic terms")
+            object.__setattr__(self, "depth", dataclasses.replace(self.depth, semantic_encoder=False))
+            object.__setattr__(self, "loss", dataclasses.replace(self.loss, terms=terms, semantic_mask=False))
+
+    def map_free_changes(self) -> str:
+        """What ``data.semantics="none"`` turned off (empty when maps are used)."""
+        if self.data.semantics != "none":
+            return ""
+        return ("data.semantics=none: no semantic encoder, no mismatch mask M, no L_ss or L_road; training on "
+                f"{', '.join(self.loss.terms)}")
 
 
 def _parse(text: str, typ, key: str):

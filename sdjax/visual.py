@@ -49,3 +49,23 @@ def write_rgb(path: str | Path, rgb: np.ndarray) -> Path:
     if not cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
         raise OSError(f"{path}: could not write the image (unsupported suffix {path.suffix!r}?)")
     return path
+
+
+def depth_overlay(image: np.ndarray, sparse_depth: np.ndarray, *, near: float = 3.0, far: float = 60.0,
+                  radius: int = 1) -> np.ndarray:
+    """Sparse depth (e.g. LiDAR points, 0 where none) drawn over its ``[H, W, 3]`` image in
+    [0, 1]: ``[H, W, 3]`` uint8, points coloured by log depth from ``near`` (red) to
+    ``far`` (blue) on turbo's bright middle, each a ``(2 radius + 1)``-pixel square, nearer
+    points on top; the image dimmed."""
+    H, W = sparse_depth.shape
+    out = (np.clip(image, 0, 1) * 0.6 * 255).astype(np.uint8)
+    v, u = np.nonzero(sparse_depth > 0)
+    d = sparse_depth[v, u]
+    order = np.argsort(-d)  # far first, so near points are drawn last
+    t = np.clip(np.log(d[order] / near) / np.log(far / near), 0, 1)
+    colours = (matplotlib.colormaps["turbo"](0.9 - 0.8 * t)[:, :3] * 255).astype(np.uint8)
+    for dv in range(-radius, radius + 1):
+        for du in range(-radius, radius + 1):
+            vv, uu = np.clip(v[order] + dv, 0, H - 1), np.clip(u[order] + du, 0, W - 1)
+            out[vv, uu] = colours
+    return out

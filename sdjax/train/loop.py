@@ -184,6 +184,8 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
         raise ArgumentError("{workdir}: exists and is not a folder", workdir=workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     lock = _workdir_lock(workdir) if jax.process_index() == 0 else contextlib.nullcontext()
+    if config.map_free_changes():
+        print(f"sdjax train: {config.map_free_changes()}")
     with lock:
         return _train(config, workdir, show_progress=show_progress, source=source)
 

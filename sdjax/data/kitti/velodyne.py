@@ -25,7 +25,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sdjax.data.kitti.calib import Calibration
+from sdjax.data.io import read_image
 from sdjax.data.kitti.layout import KittiRaw
+from sdjax.visual import depth_overlay, write_rgb
 from sdjax.data.errors import DataError
 
 DEPTHS = ("lidar_x", "camera_z")
@@ -82,6 +84,18 @@ def generate_depth_map(calib: Calibration, points: np.ndarray, *, image_size: tu
     np.minimum.at(out, (v[ok], u[ok]), value[ok])
     out[~np.isfinite(out) | (out < 0)] = 0.0
     return out.astype(np.float32)
+
+
+def lidar_overlay(layout, folder: str, frame: int, out, *, side: str = "l") -> Path:
+    """Writes the LiDAR scan of one raw frame drawn over its image (``round(u)``, the
+    camera's z: where each point really falls) as ``out`` (PNG); returns the path."""
+    if not isinstance(layout, KittiRaw):
+        raise ValueError("overlay: the LiDAR picture needs the KITTI raw layout (velodyne_points)")
+    image = read_image(layout.image_path(folder, frame, side))
+    calib = layout.calibration(folder, side)
+    depth = generate_depth_map(calib, load_velodyne_points(layout.velodyne_path(folder, frame)),
+                               image_size=image.shape[:2], depth="camera_z", pixel="centre")
+    return write_rgb(out, depth_overlay(image, depth))
 
 
 def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str = "kitti",
