@@ -2,6 +2,7 @@
 
 import shutil
 
+import numpy as np
 import pytest
 
 from sdjax.data.synthetic.export import export
@@ -9,6 +10,19 @@ from sdjax.data.synthetic.export import export
 #: Native size of the exported images (the pipeline tests resize to other sizes).
 H, W = 64, 208
 DRIVES, FRAMES = 3, 7
+
+
+def read_calib_independently(path) -> dict:
+    """A KITTI calibration file read without sdjax: ``key: numbers`` lines as arrays,
+    other values (``calib_time: 09-Jan-2012 ...``) as text."""
+    out = {}
+    for line in path.read_text().splitlines():
+        key, _, values = line.partition(":")
+        try:
+            out[key] = np.array([float(v) for v in values.split()])
+        except ValueError:
+            out[key] = values.strip()
+    return out
 
 
 @pytest.fixture(scope="session")

@@ -19,22 +19,11 @@ from sdjax.data.kitti import KittiOdometry, KittiRaw, generate_depth_map, load_v
 from sdjax.data.pipeline import KittiSource
 from sdjax.geometry import scale_intrinsics
 from sdjax.jobs import predict_files
+from tests.data.conftest import read_calib_independently
 
 REAL = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "kitti_real"
 pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"no real KITTI files at {REAL} (../shared is absent)")
 DRIVE = "2011_09_26/2011_09_26_drive_0009_sync"
-
-
-def _calib_file(path: Path) -> dict:
-    """An independent reader: ``key: numbers`` lines, anything else ignored."""
-    out = {}
-    for line in path.read_text().splitlines():
-        key, _, rest = line.partition(":")
-        try:
-            out[key] = np.array([float(x) for x in rest.split()])
-        except ValueError:
-            continue
-    return out
 
 
 def _split(tmp_path: Path, lines: list[str]) -> Path:
@@ -45,7 +34,7 @@ def _split(tmp_path: Path, lines: list[str]) -> Path:
 
 def test_raw_calibration_images_and_scans():
     raw = KittiRaw(REAL / "raw")
-    cam = _calib_file(REAL / "raw" / "2011_09_26" / "calib_cam_to_cam.txt")
+    cam = read_calib_independently(REAL / "raw" / "2011_09_26" / "calib_cam_to_cam.txt")
     assert sorted(raw.frames(DRIVE, "l")) == list(range(1, 12)) == sorted(raw.frames(DRIVE, "r"))
     for side, c in (("l", "02"), ("r", "03")):
         calib = raw.calibration(DRIVE, side)
@@ -59,8 +48,8 @@ def test_raw_calibration_images_and_scans():
 def test_lidar_ground_truth_matches_an_independent_projection():
     """monodepth2's ``generate_depth_map``, written here from the calibration files."""
     raw = KittiRaw(REAL / "raw")
-    cam = _calib_file(REAL / "raw" / "2011_09_26" / "calib_cam_to_cam.txt")
-    velo2cam = _calib_file(REAL / "raw" / "2011_09_26" / "calib_velo_to_cam.txt")
+    cam = read_calib_independently(REAL / "raw" / "2011_09_26" / "calib_cam_to_cam.txt")
+    velo2cam = read_calib_independently(REAL / "raw" / "2011_09_26" / "calib_velo_to_cam.txt")
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = velo2cam["R"].reshape(3, 3), velo2cam["T"]
     R_rect = np.eye(4)
@@ -94,7 +83,7 @@ def test_raw_and_odometry_snippets_with_k_scaled_to_the_training_size(tmp_path):
     np.testing.assert_allclose(K[0, 2], w / 1242 * (K0[0, 2] + 0.5) - 0.5, rtol=1e-6)  # centres at integers
     odo_root = REAL / "odometry"
     odo = KittiOdometry(odo_root)
-    calib = _calib_file(odo_root / "sequences" / "04" / "calib.txt")
+    calib = read_calib_independently(odo_root / "sequences" / "04" / "calib.txt")
     np.testing.assert_allclose(odo.calibration("4", "l").K, calib["P2"].reshape(3, 4)[:, :3])
     assert cv2.imread(str(odo.image_path("4", 0, "l"))).shape[:2] == (370, 1226)
     src = KittiSource(odo_root, layout="odometry", split=_split(tmp_path, [f"4 {f} l" for f in range(1, 10)]),

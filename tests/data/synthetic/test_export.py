@@ -12,6 +12,7 @@ import pytest
 from sdjax import sampling
 from sdjax.data.synthetic import export as E
 from sdjax.data.synthetic.dataset import SyntheticDrive
+from tests.data.conftest import read_calib_independently
 
 H, W = 128, 416
 
@@ -24,17 +25,6 @@ def _exported(tmp):
     return drive, folder, seq
 
 
-def _read_calib(path):
-    out = {}
-    for line in path.read_text().splitlines():
-        key, _, values = line.partition(":")
-        try:
-            out[key] = np.array([float(v) for v in values.split()])
-        except ValueError:
-            out[key] = values.strip()
-    return out
-
-
 def test_raw_layout_and_calibration(tmp_path_factory):
     tmp = tmp_path_factory.getbasetemp() / "kitti_export"
     drive, folder, seq = _exported(tmp)
@@ -45,14 +35,14 @@ def test_raw_layout_and_calibration(tmp_path_factory):
         sem = cv2.imread(str(folder / "semantic_02" / "data" / f"{i:010d}.png"), cv2.IMREAD_UNCHANGED)
         np.testing.assert_array_equal(sem, drive.frame(i)["semantics"])
         assert (folder / "velodyne_points" / "data" / f"{i:010d}.bin").stat().st_size > 16 * 1000
-    cam = _read_calib(tmp / E.DATE / "calib_cam_to_cam.txt")
+    cam = read_calib_independently(tmp / E.DATE / "calib_cam_to_cam.txt")
     P2 = cam["P_rect_02"].reshape(3, 4)
     np.testing.assert_allclose(P2[:, :3], drive.K, rtol=1e-6)
     np.testing.assert_allclose(P2[0, 3], drive.K[0, 0] * E.CAM2_BASELINE, rtol=1e-6)
     np.testing.assert_allclose(cam["S_rect_02"], [W, H])
-    velo = _read_calib(tmp / E.DATE / "calib_velo_to_cam.txt")
+    velo = read_calib_independently(tmp / E.DATE / "calib_velo_to_cam.txt")
     assert set(velo) >= {"R", "T"}
-    odo = _read_calib(seq / "calib.txt")
+    odo = read_calib_independently(seq / "calib.txt")
     np.testing.assert_allclose(odo["P2"], cam["P_rect_02"])
     poses = np.loadtxt(tmp / "poses" / "01.txt")
     assert poses.shape == (3, 12)
@@ -63,8 +53,8 @@ def test_raw_layout_and_calibration(tmp_path_factory):
 def test_lidar_points_land_on_pixels_of_the_same_depth(tmp_path_factory):
     tmp = tmp_path_factory.getbasetemp() / "kitti_export"
     drive, folder, _ = _exported(tmp)
-    cam = _read_calib(tmp / E.DATE / "calib_cam_to_cam.txt")
-    velo = _read_calib(tmp / E.DATE / "calib_velo_to_cam.txt")
+    cam = read_calib_independently(tmp / E.DATE / "calib_cam_to_cam.txt")
+    velo = read_calib_independently(tmp / E.DATE / "calib_velo_to_cam.txt")
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = velo["R"].reshape(3, 3), velo["T"]
     R_rect = np.eye(4)
