@@ -167,9 +167,10 @@ def read_trajectory(path, *, frame_index: bool | None = None) -> tuple[np.ndarra
         except ValueError:
             raise DataError(path, f"expected {expected}, got {text.strip()[:80]!r}", line=i) from None
         if len(values) not in allowed or (width is not None and len(values) != width):
-            what = f"the {width} of the lines before" if width is not None else expected
-            raise DataError(path, f"expected {what} (a 3x4 matrix{', frame index first' if 13 in allowed else ''}), "
-                                  f"got {len(values)}", line=i)
+            n = width or (allowed[0] if len(allowed) == 1 else None)
+            what = {12: "12 numbers (a 3x4 matrix)", 13: "13 numbers (a frame index, then a 3x4 matrix)",
+                    None: "12 numbers (a 3x4 matrix) or 13 (a frame index first)"}[n]
+            raise DataError(path, f"expected {what}, got {len(values)}", line=i)
         width = len(values)
         if width == 13:
             if values[0] != int(values[0]) or values[0] < 0 or (frames and values[0] <= frames[-1]):
