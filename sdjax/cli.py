@@ -19,6 +19,7 @@ from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.jobs import eval_depth, eval_pose, main_job, predict_files, run_geometry_demo, run_training, save_json
+from sdjax.jobs.evaluate import DATA
 from sdjax.train import Interrupted, NonFiniteError
 
 #: Library parameters whose flag is not ``--`` + the name with dashes.
@@ -307,7 +308,7 @@ def _add_eval(sub) -> None:
         "On synthetic data also per semantic class and on moving-object pixels.",
     )
     p.add_argument("--checkpoint", help="a training workdir (or its checkpoints/ folder)")
-    p.add_argument("--data", choices=("synthetic", "kitti"), default=d["data"],
+    p.add_argument("--data", choices=DATA, default=d["data"],
                    help="synthetic: held-out drives of the built-in world (default); kitti: the split below")
     p.add_argument("--root", help="KITTI raw folder (--data kitti)")
     p.add_argument("--split", default=d["split"], help="test split name or file (--data kitti; default: %(default)s)")
@@ -319,7 +320,7 @@ def _add_eval(sub) -> None:
                    help="frames per synthetic drive (default: %(default)s)")
     p.add_argument("--scaling", choices=D.SCALINGS, default=d["scaling"],
                    help="per-image median ratio (default), one ratio for the set, or none")
-    p.add_argument("--crop", choices=("garg", "none"), help="default: garg for KITTI, none for synthetic")
+    p.add_argument("--crop", choices=D.CROPS, help="default: garg for KITTI, none for synthetic")
     p.add_argument("--figure", help="write a comparison strip (image | prediction | ground truth | error) here")
     p.add_argument("--json", help="write the metrics here")
     _progress(p)
@@ -333,7 +334,7 @@ def _add_eval(sub) -> None:
         "deg/100 m over 100..800 m segments).",
     )
     p.add_argument("--checkpoint", help="a training workdir (or its checkpoints/ folder)")
-    p.add_argument("--data", choices=("synthetic", "kitti"), default=d["data"],
+    p.add_argument("--data", choices=DATA, default=d["data"],
                    help="synthetic: held-out drives (default); kitti: odometry sequences under --root")
     p.add_argument("--root", help="KITTI odometry folder (holding sequences/ and poses/)")
     p.add_argument("--sequences", type=int, nargs="+", default=list(d["sequences"]),
