@@ -339,8 +339,9 @@ def _add_eval(sub) -> None:
     p.add_argument("--root", help="KITTI odometry folder (holding sequences/ and poses/)")
     p.add_argument("--sequences", type=int, nargs="+", default=list(d["sequences"]),
                    help="odometry sequences (default: 9 10)")
-    p.add_argument("--pred", help="score this trajectory (KITTI format, one 3x4 pose per frame); needs --gt")
-    p.add_argument("--gt", help="ground-truth trajectory in KITTI format")
+    p.add_argument("--pred", help="score this trajectory; needs --gt. KITTI format (a 3x4 pose per frame), "
+                   "kitti-odom-eval's (frame index, then the 3x4 pose) or TUM's (timestamp tx ty tz qx qy qz qw)")
+    p.add_argument("--gt", help="ground-truth trajectory: KITTI format (poses/NN.txt), or TUM when --pred is")
     p.add_argument("--drives", type=_count, default=d["drives"], help="synthetic test drives (default: %(default)s)")
     p.add_argument("--frames", type=_int_at_least(3), default=d["frames"],
                    help="frames per synthetic drive; KITTI errors need >= 100 m, ~1 m per frame (default: %(default)s)")

@@ -24,7 +24,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
-from sdjax.data.kitti import KittiOdometry, KittiRaw, export_gt_depths, read_poses, read_split, read_trajectory
+from sdjax.data.kitti import (
+    KittiOdometry, KittiRaw, export_gt_depths, read_poses, read_split, read_trajectory, read_tum, trajectory_format,
+)
 from sdjax.data.synthetic.dataset import SplitSpec, SyntheticDrive, make_split
 from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
@@ -250,7 +252,7 @@ def _kitti_poses(model, params, config, *, root, sequences, show_progress, **_) 
     for seq in sequences:
         folder = str(seq)
         frames_on_disk = sorted(odo.frames(folder, "l"))
-        T_gt = odo.poses(folder)
+        T_gt = odo.trajectory(folder, "l")  # camera 2, whose images the network sees
         if len(frames_on_disk) != len(T_gt):
             raise ArgumentError(f"sequence {int(seq):02d} under {{root}}: {len(frames_on_disk)} images but "
                                 f"{len(T_gt)} poses", root=root)
@@ -262,12 +264,57 @@ def _kitti_poses(model, params, config, *, root, sequences, show_progress, **_) 
     return runs
 
 
+#: The largest time difference at which a TUM pose matches a ground-truth one (evo's default).
+TUM_MAX_DIFF_S = 0.01
+
+
+def _file_poses(pred, gt) -> tuple[np.ndarray, np.ndarray]:
+    """The ground-truth and predicted poses ``T_w_c [M, 4, 4]`` of the frames ``pred`` has."""
+    formats = trajectory_format(pred), trajectory_format(gt)
+    if formats[0] != formats[1]:
+        raise ArgumentError(f"{{pred}} is in {formats[0].upper()} format but {{gt}} in {formats[1].upper()}; give "
+                            "both in one (KITTI poses have no timestamps to match TUM ones by)", pred=pred, gt=gt)
+    if formats[0] == "tum":  # match by timestamp, as evo does
+        t_pred, T_pred = read_tum(pred)
+        t_gt, T_gt = read_tum(gt)
+        nearest = np.abs(t_pred[:, None] - t_gt[None, :]).argmin(axis=1)
+        far = np.abs(t_gt[nearest] - t_pred) > TUM_MAX_DIFF_S
+        if far.any():
+            raise ArgumentError(f"{{pred}}: no pose of {{gt}} within {TUM_MAX_DIFF_S} s of timestamp "
+                                f"{t_pred[far.argmax()]:.6f} ({int(far.sum())} such)", pred=pred, gt=gt)
+        if len(set(nearest)) != len(nearest):
+            raise ArgumentError(f"{{pred}}: two poses match one pose of {{gt}} (timestamps closer than the "
+                                "ground truth's)", pred=pred, gt=gt)
+        frames = nearest
+    else:
+        frames, T_pred = read_trajectory(pred)
+        T_gt = read_poses(gt)
+    if frames is not None:  # kitti-odom-eval's 13 columns, or TUM: score against the frames it names
+        if frames[-1] >= len(T_gt):
+            raise ArgumentError(f"{{pred}} names frame {frames[-1]} but {{gt}} has {len(T_gt)} poses",
+                                pred=pred, gt=gt)
+        if len(frames) < 3:
+            raise ArgumentError(f"{{pred}}: {len(frames)} poses; at least 3 are needed", pred=pred)
+        T_gt = T_gt[frames]
+    if len(T_pred) != len(T_gt):
+        raise ArgumentError(f"{{pred}} has {len(T_pred)} poses but {{gt}} has {len(T_gt)}; one pose per frame "
+                            "in both", pred=pred, gt=gt)
+    return T_gt, T_pred
+
+
 def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences: Sequence[int] = (9, 10), pred=None,
               gt=None, drives: int = 1, frames: int = 150, out_dir=None, json_path=None,
               show_progress: bool = True) -> dict:
     """Pose metrics per sequence: a checkpoint's predictions, or a trajectory file ``pred``
-    against a ground-truth file ``gt`` (both KITTI format). Writes trajectories in KITTI
-    and TUM formats and a top-view plot under ``out_dir`` when given.
+    against a ground-truth file ``gt``. Writes trajectories in KITTI and TUM formats and a
+    top-view plot under ``out_dir`` when given.
+
+    Trajectory files: KITTI's 12 numbers per line (one pose per frame of ``gt``);
+    kitti-odom-eval's and DF-VO's 13 (the frame index first, any increasing subset of
+    ``gt``'s frames); or TUM's 8 (``timestamp tx ty tz qx qy qz qw``, with ``gt`` in TUM
+    format too: each pose is matched to the ground truth's nearest timestamp, within
+    ``TUM_MAX_DIFF_S``). With ``data="kitti"`` the ground truth is camera 2's trajectory
+    (``KittiOdometry.trajectory``).
 
     Returns:
       ``{"sequences": {name: evaluate_pose's dict}, ...source}`` and, at the top level,
@@ -278,20 +325,9 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
                             pred=pred, gt=gt)
     if pred is not None:
         if gt is None:
-            raise ArgumentError("{pred:name} needs {gt:name} (the ground-truth poses in KITTI format)", pred=pred,
+            raise ArgumentError("{pred:name} needs {gt:name} (the ground-truth poses)", pred=pred,
                                 gt=gt)
-        frames, T_pred = read_trajectory(pred)
-        T_gt = read_poses(gt)
-        if frames is not None:  # kitti-odom-eval's 13 columns: score against the frames it names
-            if frames[-1] >= len(T_gt):
-                raise ArgumentError(f"{{pred}} names frame {frames[-1]} but {{gt}} has {len(T_gt)} poses",
-                                    pred=pred, gt=gt)
-            if len(frames) < 3:
-                raise ArgumentError(f"{{pred}}: {len(frames)} poses; at least 3 are needed", pred=pred)
-            T_gt = T_gt[frames]
-        if len(T_pred) != len(T_gt):
-            raise ArgumentError(f"{{pred}} has {len(T_pred)} poses but {{gt}} has {len(T_gt)}; one pose per frame "
-                                "in both", pred=pred, gt=gt)
+        T_gt, T_pred = _file_poses(pred, gt)
         runs = {Path(pred).stem: (T_gt, P.relative_poses(T_pred))}
         source = {"predictions": str(pred), "gt": str(gt)}
     else:

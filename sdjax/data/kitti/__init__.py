@@ -3,12 +3,14 @@
 from sdjax.data.errors import DataError
 from sdjax.data.kitti.calib import Calibration, read_calib_file
 from sdjax.data.kitti.labels import convert_labels
-from sdjax.data.kitti.layout import KittiOdometry, KittiRaw, open_layout, read_poses, read_trajectory
+from sdjax.data.kitti.layout import (
+    KittiOdometry, KittiRaw, open_layout, read_poses, read_trajectory, read_tum, trajectory_format,
+)
 from sdjax.data.kitti.splits import SplitLine, available_splits, read_split, read_static_frames, snippet_index
 from sdjax.data.kitti.velodyne import export_gt_depths, generate_depth_map, lidar_overlay, load_velodyne_points
 
 __all__ = [
     "Calibration", "DataError", "KittiOdometry", "KittiRaw", "SplitLine", "available_splits", "convert_labels",
     "export_gt_depths", "generate_depth_map", "lidar_overlay", "load_velodyne_points", "open_layout", "read_calib_file", "read_poses",
-    "read_split", "read_static_frames", "read_trajectory", "snippet_index",
+    "read_split", "read_static_frames", "read_trajectory", "read_tum", "snippet_index", "trajectory_format",
 ]

@@ -69,6 +69,17 @@ class Calibration:
         """``P_rect @ R_rect_00 @ T_cam0_velo``: LiDAR points to homogeneous pixels."""
         return self.P_rect @ self.R_rect_00 @ self.T_cam0_velo
 
+    @property
+    def T_cam_cam0(self) -> np.ndarray:
+        """``[4, 4]``: rectified camera 0 -> this camera, ``[I | K^-1 P_rect[:, 3]]``.
+
+        The rectified cameras share camera 0's orientation; ``P_rect = K [I | t]`` holds the
+        offset (camera 2 sits about 6 cm left of camera 0: ``t_x = P_rect[0, 3] / fx``).
+        """
+        T = np.eye(4)
+        T[:3, 3] = np.linalg.solve(self.K, self.P_rect[:, 3])
+        return T
+
 
 def _pad(R: np.ndarray, t=None) -> np.ndarray:
     T = np.eye(4)

@@ -122,8 +122,20 @@ class KittiOdometry(_Layout):
         return odometry_calibration(self.folder_path(folder), SIDE_CAMERA[side])
 
     def poses(self, folder: str) -> np.ndarray:
-        """The ground-truth poses ``T_w_c0 [N, 4, 4]`` of a sequence (``poses/NN.txt``)."""
+        """The ground-truth poses ``T_w_c0 [N, 4, 4]`` of a sequence (``poses/NN.txt``), as the
+        file has them: KITTI's poses are those of the left grey camera 0."""
         return read_poses(self.root / "poses" / f"{int(folder):02d}.txt")
+
+    def trajectory(self, folder: str, side: str) -> np.ndarray:
+        """The ground-truth trajectory ``T_w_c [N, 4, 4]`` of the colour camera of ``side``
+        (camera 2 for ``"l"``), in the pose file's world (camera 0 at frame 0).
+
+        The pose network sees camera 2's images, so this is what its motion is scored
+        against: ``T_w_c2 = T_w_c0 @ inv(T_c2_c0)``, the lever arm read from ``calib.txt``.
+        A camera-0 trajectory differs by about 1 % of the paper's 5-frame ATE on 09 and 10.
+        """
+        T_c_c0 = self.calibration(folder, side).T_cam_cam0
+        return self.poses(folder) @ np.linalg.inv(T_c_c0)
 
 
 def open_layout(root, layout: str, *, semantic_pattern: str | None = None) -> _Layout:
@@ -191,3 +203,64 @@ def read_trajectory(path, *, frame_index: bool | None = None) -> tuple[np.ndarra
     T = np.tile(np.eye(4), (len(rows), 1, 1))
     T[:, :3] = np.asarray(rows).reshape(-1, 3, 4)
     return (np.asarray(frames) if width == 13 else None), T
+
+
+#: How far from 1 a TUM quaternion's norm may be (files print 6-9 digits).
+QUATERNION_TOLERANCE = 1e-3
+
+
+def _quaternion_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def read_tum(path) -> tuple[np.ndarray, np.ndarray]:
+    """A trajectory in TUM's format (``timestamp tx ty tz qx qy qz qw`` per line, as evo and
+    ORB-SLAM write it; ``#`` lines are comments) -> ``(timestamps [N], T_w_c [N, 4, 4])``.
+
+    Timestamps must increase strictly and each quaternion be of unit norm (within
+    ``QUATERNION_TOLERANCE``).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "pose file not found")
+    times, poses = [], []
+    for i, text in enumerate(path.read_text().splitlines(), start=1):
+        if not text.strip() or text.lstrip().startswith("#"):
+            continue
+        try:
+            values = np.array([float(x) for x in text.split()])
+        except ValueError:
+            raise DataError(path, f"expected 8 numbers (timestamp tx ty tz qx qy qz qw), got {text.strip()[:80]!r}",
+                            line=i) from None
+        if len(values) != 8:
+            raise DataError(path, f"expected 8 numbers (timestamp tx ty tz qx qy qz qw), got {len(values)}", line=i)
+        if not np.all(np.isfinite(values)):
+            raise DataError(path, "pose has a non-finite number (nan or inf)", line=i)
+        if times and values[0] <= times[-1]:
+            raise DataError(path, f"timestamp {values[0]:.6f}: expected above the line before's ({times[-1]:.6f})",
+                            line=i)
+        norm = np.linalg.norm(values[4:])
+        if abs(norm - 1) > QUATERNION_TOLERANCE:
+            raise DataError(path, f"quaternion norm {norm:.4g}: expected 1 within {QUATERNION_TOLERANCE}", line=i)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = _quaternion_xyzw_to_matrix(values[4:]), values[1:4]
+        times.append(values[0])
+        poses.append(T)
+    if not poses:
+        raise DataError(path, "pose file is empty")
+    return np.asarray(times), np.stack(poses)
+
+
+def trajectory_format(path) -> str:
+    """``"tum"`` (8 numbers on the first pose line) or ``"kitti"`` (anything else: the KITTI
+    reader then says what it expected)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "pose file not found")
+    for text in path.read_text().splitlines():
+        if text.strip() and not text.lstrip().startswith("#"):
+            return "tum" if len(text.split()) == 8 else "kitti"
+    return "kitti"

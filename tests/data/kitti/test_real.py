@@ -102,6 +102,20 @@ def test_odometry_poses_are_the_whole_sequence():
     assert 0.5 < np.median(steps) < 2.0 and T[-1, 2, 3] > 200
 
 
+
+def test_odometry_trajectory_is_camera_2_with_the_lever_arm_of_calib_txt():
+    # KITTI's poses are camera 0's; the network sees camera 2. Independently: camera 2's
+    # centre in camera 0's frame is -inv(K2) P2[:, 3], camera 2's axes are camera 0's.
+    odo = KittiOdometry(REAL / "odometry")
+    T_c0 = odo.poses("4")
+    T_c2 = odo.trajectory("4", "l")
+    P2 = read_calib_independently(REAL / "odometry" / "sequences" / "04" / "calib.txt")["P2"].reshape(3, 4)
+    centre = -np.linalg.inv(P2[:, :3]) @ P2[:, 3]
+    # About 6 cm to the left; the rectification leaves a few mm in y and z (6 mm here).
+    assert -0.07 < centre[0] < -0.05 and np.abs(centre[1:]).max() < 0.01
+    np.testing.assert_allclose(T_c2[:, :3, :3], T_c0[:, :3, :3])
+    np.testing.assert_allclose(T_c2[:, :3, 3], T_c0[:, :3, 3] + T_c0[:, :3, :3] @ centre, atol=1e-9)
+
 def test_map_free_config_turns_every_semantic_part_off():
     config = load_config("kitti_eigen", ["data.semantics=none"])
     assert not config.depth.semantic_encoder and not config.loss.semantic_mask

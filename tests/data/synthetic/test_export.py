@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from sdjax import sampling
+from sdjax.data.kitti import KittiOdometry
 from sdjax.data.synthetic import export as E
 from sdjax.data.synthetic.dataset import SyntheticDrive
+from sdjax.evaluation.pose import relative_poses
 from tests.data.conftest import read_calib_independently
 
 H, W = 128, 416
@@ -49,6 +51,20 @@ def test_raw_layout_and_calibration(tmp_path_factory):
     np.testing.assert_allclose(poses[0], np.eye(4)[:3].ravel(), atol=1e-6)
     assert len(list((seq / "image_2").glob("*.png"))) == 3
 
+
+
+def test_odometry_poses_are_camera_0_and_the_trajectory_is_the_rendered_camera_2(tmp_path_factory):
+    # The renderer's camera is camera 2; the pose file holds camera 0, as KITTI's do. Read
+    # back as camera 2's trajectory, the motion is the rendered camera's, pair by pair.
+    tmp = tmp_path_factory.getbasetemp() / "kitti_export"
+    drive, _, _ = _exported(tmp)
+    odo = KittiOdometry(tmp)
+    rendered = relative_poses(drive.world.T_w_c[:3].astype(np.float64))
+    np.testing.assert_allclose(relative_poses(odo.trajectory("1", "l")), rendered, atol=1e-5)
+    # Camera 0's own motion differs wherever the car turns (the 6 cm lever arm).
+    T_c0 = odo.poses("1")
+    assert np.abs(relative_poses(T_c0)[:, :3, 3] - rendered[:, :3, 3]).max() > 1e-5
+    np.testing.assert_allclose(odo.calibration("1", "l").T_cam_cam0[:3, 3], [E.CAM2_BASELINE, 0, 0], atol=1e-9)
 
 def test_lidar_points_land_on_pixels_of_the_same_depth(tmp_path_factory):
     tmp = tmp_path_factory.getbasetemp() / "kitti_export"
