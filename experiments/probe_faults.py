@@ -35,7 +35,7 @@ import numpy as np
 
 from sdjax.data.kitti import KittiRaw, read_poses, read_split
 from sdjax.data.synthetic.export import export
-from sdjax.evaluation import write_kitti
+from sdjax.evaluation import write_kitti, write_tum
 
 TINY = ["--config", "synthetic_small", "--set", "height=32", "--set", "width=96", "--set", "batch_size=2",
         "--set", "depth.width=0.125", "--set", "pose_width=0.125", "--set", "log_every=1",
@@ -120,6 +120,12 @@ def cases(base: Path) -> list[Case]:
             fn(T)
             return poses(d, T)
         return make
+
+    def tum(d: Path, name: str, damage=None) -> Path:
+        write_tum(d / "gt_tum.txt", gt_poses)
+        lines = (d / "gt_tum.txt").read_text().splitlines()
+        (d / name).write_text("\n".join(lines if damage is None else damage(lines)) + "\n")
+        return d / name
 
     def raw_image(root: Path, k=0) -> Path:
         line = read_split(root / "splits" / "synthetic")[k]
@@ -264,6 +270,14 @@ def cases(base: Path) -> list[Case]:
         Case("eval pose: malformed line", lambda d: (poses(d), d.joinpath("pred.txt").open("a").write("1 2 3\n"),
              ["eval", "pose", "--pred", d / "pred.txt", "--gt", d / "gt.txt"])[2], "error",
              lambda d: [d / "pred.txt"]),
+        Case("eval pose: TUM against KITTI", lambda d: ["eval", "pose", "--pred", tum(d, "pred_tum.txt"), "--gt",
+             (poses(d), d / "gt.txt")[1]], "error", lambda d: [d / "pred_tum.txt", "TUM"]),
+        Case("eval pose: TUM bad quaternion", lambda d: ["eval", "pose", "--pred", tum(
+             d, "pred_tum.txt", lambda L: L[:5] + [L[5].rsplit(" ", 1)[0] + " 3"] + L[6:]), "--gt", d / "gt_tum.txt"],
+             "error", lambda d: [d / "pred_tum.txt", "quaternion"]),
+        Case("eval pose: TUM timestamps far off", lambda d: ["eval", "pose", "--pred", tum(
+             d, "pred_tum.txt", lambda L: [f"{float(x.split()[0]) + 0.05:.6f} " + x.split(" ", 1)[1] for x in L]),
+             "--gt", d / "gt_tum.txt"], "error", lambda d: [d / "pred_tum.txt", "timestamp"]),
         Case("eval pose: --pred without --gt", lambda d: ["eval", "pose", "--pred", poses(d)], "error",
              lambda d: ["--gt"]),
         Case("eval pose: short trajectory", lambda d: ["eval", "pose", "--pred", poses(d, gt_poses[:40],
