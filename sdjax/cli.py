@@ -8,6 +8,7 @@ import argparse
 import inspect
 import json
 import sys
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -18,7 +19,10 @@ from sdjax.data.synthetic.export import export
 from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs import eval_depth, eval_pose, main_job, predict_files, run_geometry_demo, run_training, save_json
+from sdjax.jobs import (
+    ProcessFailed, eval_depth, eval_pose, launch_local, main_job, predict_files, run_geometry_demo, run_training,
+    save_json,
+)
 from sdjax.jobs.evaluate import DATA
 from sdjax.train import Interrupted, NonFiniteError
 
@@ -58,6 +62,16 @@ def _nonneg_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
     if not value >= 0:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {value}")
     return value
 
 
@@ -109,8 +123,26 @@ def _synth_export(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     config = load_config(args.config, args.set)
+    if args.local_processes is not None:
+        cluster = [f for f, v in (("--distributed", args.distributed), ("--coordinator", args.coordinator),
+                                  ("--num-processes", args.num_processes), ("--process-id", args.process_id)) if v]
+        if cluster:
+            raise SystemExit(f"sdjax train: argument --local-processes: chooses the cluster itself; drop {cluster[0]}")
+        argv = ["train", "--config", args.config, "--workdir", args.workdir, "--join-timeout", str(args.join_timeout),
+                *[a for kv in args.set for a in ("--set", kv)], *(["--no-progress"] if args.no_progress else [])]
+        try:
+            rc = launch_local(argv, args.local_processes, log_dir=Path(args.workdir) / "logs")
+            if rc == 130:
+                print(f"sdjax train: interrupted; every process saved its checkpoint in {args.workdir}/checkpoints",
+                      file=sys.stderr)
+            return rc
+        except ProcessFailed as e:
+            print(f"sdjax train: error: {e}", file=sys.stderr)
+            return 1
     try:
-        last = run_training(config, args.workdir, distributed=args.distributed, show_progress=not args.no_progress)
+        last = run_training(config, args.workdir, distributed=args.distributed, coordinator=args.coordinator,
+                            num_processes=args.num_processes, process_id=args.process_id,
+                            join_timeout=args.join_timeout, show_progress=not args.no_progress)
     except Interrupted as e:
         print(f"sdjax train: {e}", file=sys.stderr)
         return 130
@@ -367,6 +399,7 @@ def _add_predict(sub) -> None:
 
 
 def _add_train(sub) -> None:
+    d = _defaults(run_training)
     p = sub.add_parser(
         "train",
         help="train the depth and pose networks",
@@ -376,8 +409,22 @@ def _add_train(sub) -> None:
     _config_args(p, required=True)
     p.add_argument("--workdir", required=True, help="where checkpoints, metrics.jsonl, tensorboard/ and images/ go")
     _progress(p)
-    p.add_argument("--distributed", action="store_true",
-                   help="multi-host: call jax.distributed.initialize() first; each process feeds its slice of the batch")
+    g = p.add_argument_group(
+        "several processes (multi-host)",
+        "Every process runs the same command; each loads its rows of the batch, process 0 writes the logs. On "
+        "SLURM or a TPU pod, --distributed finds the cluster itself; elsewhere name it with --coordinator, "
+        "--num-processes and --process-id; --local-processes N starts N on this machine.")
+    g.add_argument("--distributed", action="store_true",
+                   help="join the cluster the environment describes (SLURM, TPU pod, JAX_COORDINATOR_ADDRESS/"
+                   "JAX_NUM_PROCESSES/JAX_PROCESS_ID) with jax.distributed.initialize()")
+    g.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address (implies --distributed)")
+    g.add_argument("--num-processes", type=_count, metavar="N", help="how many processes the run has")
+    g.add_argument("--process-id", type=int, metavar="I", help="this process's number, 0..N-1 (0 writes the logs)")
+    g.add_argument("--join-timeout", type=_positive_float, default=d["join_timeout"], metavar="S",
+                   help="stop if the others have not joined within S seconds (default: %(default)s)")
+    g.add_argument("--local-processes", type=_count, metavar="N",
+                   help="start N processes of this command on this machine (loopback, one CPU device each; "
+                   "processes 1..N-1 log to WORKDIR/logs/) and wait for them")
     p.set_defaults(func=_train)
 
 

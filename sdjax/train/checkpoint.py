@@ -22,6 +22,7 @@ from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.errors import ArgumentError
 from sdjax.models import Model
 from sdjax.train.state import TrainState, create
+from sdjax.train.step import barrier
 
 
 class Checkpoints:
@@ -67,12 +68,14 @@ class Checkpoints:
 
     def _move_aside(self, step: int) -> Path:
         aside = self.directory.with_name(self.directory.name + ".damaged")
-        aside.mkdir(exist_ok=True)
         target = aside / str(step)
         n = 1
         while target.exists():
             target, n = aside / f"{step}.{n}", n + 1
-        shutil.move(str(self.directory / str(step)), target)
+        if jax.process_index() == 0:  # one mover; the others wait for it, then all look again
+            aside.mkdir(exist_ok=True)
+            shutil.move(str(self.directory / str(step)), target)
+        barrier(f"damaged checkpoint {step} moved aside")
         self.manager.reload()
         return target
 

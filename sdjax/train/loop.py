@@ -17,6 +17,12 @@ checkpoint or writes a picture. A non-finite loss or gradient norm is caught on 
 ``NonFiniteError`` naming the step and the terms; no checkpoint is written after it, so
 the last good one stays. Ctrl-C (SIGINT) finishes the current step,
 saves a checkpoint and exits.
+
+In a multi-process run (after ``jax.distributed.initialize``) every process runs this loop
+on its rows of each batch; process 0 alone writes ``metrics.jsonl``, TensorBoard, the
+pictures and ``config.json`` and holds the workdir's lock, while all take part in each
+checkpoint. A SIGINT is acted on at the next logged step, once every process has heard
+of it (a stop must happen at the same step everywhere: a checkpoint is a collective).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
@@ -87,6 +94,22 @@ def _rewrite_metrics(path: Path, upto: int) -> list[dict]:
     return rows
 
 
+def _primary() -> bool:
+    return jax.process_index() == 0
+
+
+def _local(tree):
+    """This process's copy of replicated arrays (a picture is drawn by process 0 alone)."""
+    return jax.tree.map(lambda x: x.addressable_data(0), tree)
+
+
+def _anyone(flag: bool) -> bool:
+    """True on every process when ``flag`` is true on any (one small all-gather)."""
+    if jax.process_count() == 1:
+        return flag
+    return bool(np.any(multihost_utils.process_allgather(np.asarray(flag))))
+
+
 def _depth_picture(path: Path, image: np.ndarray, depth: np.ndarray) -> None:
     write_rgb(path, np.concatenate([to_uint8(image), depth_colour(depth)], axis=0))
 
@@ -123,9 +146,11 @@ def _report_skipped(source, workdir: Path, last: dict) -> None:
     skipped = getattr(source, "skipped", None)
     if not skipped:
         return
-    (workdir / "skipped.json").write_text(json.dumps(skipped, indent=2))
+    # Each process reads its own rows, so each has its own list.
+    name = "skipped.json" if _primary() else f"skipped.process_{jax.process_index()}.json"
+    (workdir / name).write_text(json.dumps(skipped, indent=2))
     last["skipped_snippets"] = len(skipped)
-    print(f"sdjax train: skipped {len(skipped)} unreadable snippet(s); see {workdir / 'skipped.json'}")
+    print(f"sdjax train: skipped {len(skipped)} unreadable snippet(s); see {workdir / name}")
 
 
 @contextlib.contextmanager
@@ -183,8 +208,8 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
     if workdir.exists() and not workdir.is_dir():
         raise ArgumentError("{workdir}: exists and is not a folder", workdir=workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    lock = _workdir_lock(workdir) if jax.process_index() == 0 else contextlib.nullcontext()
-    if config.map_free_changes():
+    lock = _workdir_lock(workdir) if _primary() else contextlib.nullcontext()
+    if config.map_free_changes() and _primary():
         print(f"sdjax train: {config.map_free_changes()}")
     with lock:
         return _train(config, workdir, show_progress=show_progress, source=source)
@@ -192,33 +217,38 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
 
 def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source) -> dict:
     model, state = create(config)
+    m = mesh()
+    # Placed once, before the restore: the checkpoint is read straight into the replicated
+    # layout (with several processes, no process could place a host copy afterwards).
+    state = replicate(state, m)
     ckpt = Checkpoints(workdir / "checkpoints", config)
     restored = ckpt.restore_latest(state)
     if restored is not None:
         _check_resumable(restored[1]["config"], config, ckpt.directory)
         state = restored[0]
-    (workdir / "config.json").write_text(json.dumps(to_dict(config), indent=2))  # after the check: never a rejected one
+    primary = _primary()
+    if primary:  # after the check: never a rejected config
+        (workdir / "config.json").write_text(json.dumps(to_dict(config), indent=2))
     start = int(jax.device_get(state.step))
     metrics_path = workdir / "metrics.jsonl"
-    logged = _rewrite_metrics(metrics_path, start)
+    logged = _rewrite_metrics(metrics_path, start) if primary else []
     if start >= config.steps:
         ckpt.close()
         return {**(logged[-1] if logged else {"step": start}), "already_done": True}
-    source = source or make_source(config, show_progress=show_progress)
-    m = mesh()
-    state = replicate(state, m)  # placed once; the jitted step keeps it where it is
+    source = source or make_source(config, show_progress=show_progress and primary)
     step_fn = make_train_step(model)
-    picture = source.batch(2**40, 1)  # a fixed snippet, from a step no run reaches
-    writer = SummaryWriter(str(workdir / "tensorboard"), purge_step=start + 1 if start else None)
+    picture = source.batch(2**40, 1) if primary else None  # a fixed snippet, from a step no run reaches
+    writer = SummaryWriter(str(workdir / "tensorboard"), purge_step=start + 1 if start else None) if primary else None
     last: dict = {}
     t_last, n_last = time.perf_counter(), 0
-    bar = tqdm(total=config.steps, initial=start, desc="train", unit="step", disable=not show_progress,
+    bar = tqdm(total=config.steps, initial=start, desc="train", unit="step", disable=not (show_progress and primary),
                dynamic_ncols=True)
     rows = process_rows(config.batch_size) if jax.process_count() > 1 else None
     batches = Prefetcher(source, range(start, config.steps), config.batch_size, depth=config.data.prefetch, rows=rows)
     pending = _Pending()
+    alone = jax.process_count() == 1
     try:
-        with _sigint_flag() as sigint, metrics_path.open("a") as log:
+        with _sigint_flag() as sigint, (metrics_path.open("a") if primary else contextlib.nullcontext()) as log:
             for k, host_batch in batches:
                 state, metrics = step_fn(state, shard_batch(host_batch, m))
                 step = k + 1
@@ -228,26 +258,29 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source) -
                 log_now = step % config.log_every == 0 or step == config.steps
                 image_now = step % config.image_every == 0 or step == config.steps
                 save_now = step % config.checkpoint_every == 0
-                if not (log_now or image_now or save_now or sigint["stop"]):
+                # Alone, a SIGINT is acted on at once; with others, at a step all of them look at.
+                if not (log_now or image_now or save_now or (sigint["stop"] and alone)):
                     continue
                 values = pending.check()  # the one host sync: raises at the first non-finite step
+                stop = sigint["stop"] if alone else _anyone(sigint["stop"]) if log_now else False
                 if log_now:
                     now = time.perf_counter()
                     values["steps_per_s"] = n_last / max(now - t_last, 1e-9)
                     t_last, n_last = now, 0
                     last = {"step": step, **values}
-                    log.write(json.dumps(last) + "\n")
-                    log.flush()
-                    for name, v in values.items():
-                        writer.add_scalar(f"train/{name}", v, step)
-                    bar.set_postfix(loss=f"{values['loss']:.4f}", sps=f"{values['steps_per_s']:.2f}")
-                if image_now:
-                    depth = predict_depths(model, state.params, picture["images"][:, 1], picture["semantics"][:, 1],
-                                           batch_size=1)[0]
+                    if primary:
+                        log.write(json.dumps(last) + "\n")
+                        log.flush()
+                        for name, v in values.items():
+                            writer.add_scalar(f"train/{name}", v, step)
+                        bar.set_postfix(loss=f"{values['loss']:.4f}", sps=f"{values['steps_per_s']:.2f}")
+                if image_now and primary:
+                    depth = predict_depths(model, _local(state.params), picture["images"][:, 1],
+                                           picture["semantics"][:, 1], batch_size=1)[0]
                     _depth_picture(workdir / "images" / f"depth_{step:07d}.png", picture["images"][0, 1], depth)
                 if save_now:
                     ckpt.save(state)
-                if sigint["stop"]:
+                if stop:
                     if not save_now:  # this step's checkpoint may already be on its way
                         ckpt.save(state, force=True)
                     ckpt.wait()
@@ -257,7 +290,8 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source) -
     finally:
         batches.close()
         bar.close()
-        writer.close()
+        if writer is not None:
+            writer.close()
         ckpt.close()
         _report_skipped(source, workdir, last)
     return last

@@ -8,12 +8,14 @@ and the parameters are replicated (``shard``); XLA inserts the gradient all-redu
 from __future__ import annotations
 
 import functools
+import itertools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 from jax.sharding import NamedSharding, PartitionSpec
+from orbax.checkpoint import multihost
 
 from sdjax import geometry as G
 from sdjax import losses
@@ -126,8 +128,30 @@ def process_rows(batch_size: int) -> tuple[int, int]:
     return jax.process_index() * per, (jax.process_index() + 1) * per
 
 
+#: How long a process waits at a barrier for the others (building the model, compiling).
+BARRIER_TIMEOUT_S = 900
+_barriers = itertools.count()
+
+
+def barrier(name: str, *, timeout: float = BARRIER_TIMEOUT_S) -> None:
+    """Waits until every process reaches ``name`` (a no-op with one process).
+
+    A barrier of the coordination service, not a collective: on CPU, gloo gives each
+    process only 30 s to join the first collective, less than building or compiling the
+    model may differ by between processes; after that first one, a collective waits.
+    """
+    if jax.process_count() > 1:  # a barrier's key may be used once: number them
+        key = f"sdjax {next(_barriers)}: {name}"
+        multihost.get_barrier_sync_fn()(key=key, timeout_ms=int(timeout * 1000))
+
+
 def replicate(state: TrainState, m=None) -> TrainState:
-    """Places the state replicated over ``m`` (once per run: the step keeps it there)."""
+    """Places the state replicated over ``m`` (once per run: the step keeps it there).
+
+    With several processes, each holds the same host copy (same seed, or the same
+    checkpoint) and JAX checks that they agree; the processes meet at a ``barrier`` first.
+    """
+    barrier("replicate the state")
     return jax.device_put(state, NamedSharding(m or mesh(), PartitionSpec()))
 
 
