@@ -142,7 +142,6 @@ def launch_local(argv: Sequence[str], num_processes: int, *, log_dir: str | Path
         logs.append(log)
         procs.append(subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT if log else None))
     deadline = None if timeout is None else time.monotonic() + timeout
-    failed = None
     interrupted = []
     try:
         # Ctrl-C reaches every process of the terminal's group: the children save a
@@ -151,15 +150,13 @@ def launch_local(argv: Sequence[str], num_processes: int, *, log_dir: str | Path
     except ValueError:  # not the main thread
         previous = None
     try:
-        while any(p.poll() is None for p in procs):
-            ok = (0, 130) if interrupted else (0,)
-            failed = next(((i, p.returncode) for i, p in enumerate(procs) if p.returncode not in (None, *ok)), None)
-            if failed or (deadline is not None and time.monotonic() > deadline):
+        while True:
+            running = [p.poll() is None for p in procs]
+            ok = (None, 0, 130) if interrupted else (None, 0)
+            failed = next(((i, p.returncode) for i, p in enumerate(procs) if p.returncode not in ok), None)
+            if failed or not any(running) or (deadline is not None and time.monotonic() > deadline):
                 break
             time.sleep(poll_s)
-        else:
-            ok = (0, 130) if interrupted else (0,)
-            failed = next(((i, p.returncode) for i, p in enumerate(procs) if p.returncode not in ok), None)
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
