@@ -19,6 +19,8 @@ from sdjax.data.kitti import read_split
 n = len(read_split("eigen", "test"))
 assert n == 697, f"read_split('eigen', 'test'): {n} lines, expected 697"
 assert {"synthetic_small", "kitti_eigen", "kitti_odom"} <= set(available_configs()), available_configs()
+from importlib import resources
+assert resources.files("sdjax.models").joinpath("onednn_conv.cc").is_file(), "the oneDNN extension's source is not in the wheel"
 print(f"wheel: {sdjax.__file__}; eigen test split {n} lines; configs {available_configs()}")
 PY
 "$work/venv/bin/sdjax" --help > /dev/null

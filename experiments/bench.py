@@ -6,11 +6,14 @@
 For each batch size: the train step of a config (default ``kitti_eigen``: the paper's
 model, dual encoder, depth on three frames, all losses at four scales) after compilation
 (compile time reported separately), its median, snippets/s, GFLOP/s from XLA's cost
-analysis and the fraction of the device's fp32 peak; depth inference (one image, the
+analysis (of the step with XLA's convolutions where oneDNN runs them: XLA cannot see
+inside those calls) and the fraction of the device's fp32 peak; depth inference (one image, the
 dual-encoder depth network) and pose inference (one 3-frame stack) latency; peak memory
 (GPU: the allocator's peak; CPU: the process's maximum resident set). Prints a markdown
 table and writes JSON (``step_median_s``, ``infer_median_ms`` and the rest per row).
-Runs unchanged on a GPU.
+Runs unchanged on a GPU. The header names the convolutions that ran (``conv_impl``
+resolved, and for oneDNN how many of its forward / input-gradient / weight-gradient
+kernels the compiled step calls; JSON ``onednn_calls``).
 
 The CPU peak is cores x clock x FP32 FLOPs per cycle (64 for AVX-512 with two FMA units,
 override with ``--peak-gflops``); it is an upper bound no convolution code reaches.
@@ -32,7 +35,7 @@ import numpy as np
 
 from sdjax.config import load_config
 from sdjax.data.pipeline import SyntheticSource
-from sdjax.models.layers import resolve_impl
+from sdjax.models.layers import describe_impl, resolve_impl
 from sdjax.train import create, make_train_step, shard
 
 
@@ -60,6 +63,15 @@ def _median_time(fn, runs: int) -> float:
     return float(np.median(times))
 
 
+def onednn_kernels(hlo: str) -> dict:
+    """How many oneDNN calls of each kind a compiled module makes (sdjax.models.onednn's
+    FFI targets, by name in its HLO): which kernels really ran."""
+    kinds = {"SdjaxConvForward": "forward", "SdjaxConvInputGrad": "input gradient",
+             "SdjaxConvWeightGrad": "weight gradient"}
+    found = {k: hlo.count(f'custom_call_target="{t}"') for t, k in kinds.items()}
+    return {k: n for k, n in found.items() if n}
+
+
 def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
     cfg = dataclasses.replace(cfg, batch_size=batch, data=dataclasses.replace(
         cfg.data, source="synthetic", train_drives=1, frames_per_drive=batch + 2, flip=False, color_jitter=False))
@@ -70,7 +82,14 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
     t0 = time.perf_counter()
     compiled = make_train_step(model).lower(state, host).compile()
     compile_s = time.perf_counter() - t0
+    onednn_calls = onednn_kernels(compiled.as_text())
     cost = compiled.cost_analysis()
+    if onednn_calls:
+        # XLA's cost analysis does not see inside the oneDNN calls: count the same step's
+        # FLOPs with XLA's own convolutions (lowered, not compiled).
+        fast = dataclasses.replace(cfg, depth=dataclasses.replace(cfg.depth, conv_impl="fast"))
+        model_f, state_f = create(fast)
+        cost = make_train_step(model_f).lower(*shard(state_f, source.batch(0, batch))).cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     flops = float(cost.get("flops", float("nan")))
     state, m = compiled(state, host)  # the first run allocates; not timed
@@ -95,7 +114,7 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
             "step_median_s": step_s,
             "snippets_per_s": batch / step_s, "gflop_per_step": flops / 1e9, "gflops": flops / 1e9 / step_s,
             "peak_fraction": flops / 1e9 / step_s / peak, "infer_median_ms": infer * 1e3, "pose_median_ms": pose * 1e3,
-            "peak_memory_mb": _peak_memory_mb()}
+            "peak_memory_mb": _peak_memory_mb(), "onednn_calls": onednn_calls}
 
 
 def main() -> None:
@@ -116,8 +135,10 @@ def main() -> None:
     rows = [bench(cfg, b, args.steps, args.infer_runs, peak) for b in args.batch]
     where = f"{device.device_kind} ({device.platform}), {platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}"
     impl = resolve_impl(cfg.depth.conv_impl)
+    calls = ", ".join(f"{n} {k}" for k, n in rows[0]["onednn_calls"].items()) or "none"
     print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s; "
-          f"convolutions: {impl} (conv_impl={cfg.depth.conv_impl!r})\n")
+          f"convolutions: {describe_impl(cfg.depth.conv_impl)} (conv_impl={cfg.depth.conv_impl!r}); "
+          f"oneDNN kernels in the compiled step: {calls}\n")
     print("| batch | compile (s) | step (s) | snippets/s | GFLOP/step | GFLOP/s | of peak | depth infer (ms) | "
           "pose infer (ms) | peak memory (MB) |")
     print("|---|---|---|---|---|---|---|---|---|---|")

@@ -25,6 +25,7 @@ from flax import nnx
 from bench import _median_time  # the harness's timer (this folder; run as a script)
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
+from sdjax.models import onednn
 
 
 def network_layers(height: int, width: int, batch: int) -> list[dict]:
@@ -60,9 +61,13 @@ def _op(layer: dict, impl: str):
     if layer["kind"] == "convT":
         if impl == "xla":
             return lambda x, w: jax.lax.conv_transpose(x, w, st, "SAME", dimension_numbers=L._DN)
+        if impl == "onednn":
+            return lambda x, w: onednn.conv_transpose(x, w, st)
         return lambda x, w: L.conv_transpose(x, w, st)
     if impl == "xla":
         return lambda x, w: jax.lax.conv_general_dilated(x, w, st, pad, dimension_numbers=L._DN)
+    if impl == "onednn":
+        return lambda x, w: onednn.conv(x, w, st, pad)
     return lambda x, w: L.conv(x, w, st, pad)
 
 

@@ -65,9 +65,11 @@ class DepthNetConfig:
     # frame the scale starts near the truth.
     init_depth: float = 10.0
     # How convolutions are computed: "fast" (sdjax.models.layers: phase-decomposed
-    # transposed convolutions, GEMM weight gradients, for XLA:CPU), "xla" (Flax's plain
-    # layers: cuDNN on GPU) or "auto" (fast on CPU, xla elsewhere). The same function to
-    # float rounding; parameters are shared, so a checkpoint restores under any of them.
+    # transposed convolutions, GEMM weight gradients, for XLA:CPU), "onednn" (oneDNN's own
+    # CPU kernels through the XLA FFI: the `onednn` extra, sdjax.models.onednn), "xla"
+    # (Flax's plain layers: cuDNN on GPU) or "auto" (onednn on one CPU device where it
+    # loads, else fast; xla elsewhere). The same function to float rounding; parameters
+    # are shared, so a checkpoint restores under any of them.
     conv_impl: str = "auto"
 
     def __post_init__(self):

@@ -28,8 +28,9 @@ slower than their FLOPs warrant.
 ``lax.conv_transpose(padding="SAME")`` to float rounding, values and gradients
 (``tests/models/test_layers.py``). ``Conv`` and ``ConvTranspose`` are ``nnx.Conv`` and
 ``nnx.ConvTranspose`` with the same parameters, initialisation and checkpoints; their
-``impl`` attribute selects ``"fast"`` (this module) or ``"xla"`` (the plain lowering, the
-reference).
+``impl`` attribute selects ``"fast"`` (this module), ``"onednn"`` (oneDNN's own kernels
+through the XLA FFI, ``sdjax.models.onednn``: the optional ``onednn`` extra) or ``"xla"``
+(the plain lowering, the reference).
 """
 
 from __future__ import annotations
@@ -41,10 +42,12 @@ import jax.numpy as jnp
 from flax import nnx
 from jax import lax
 
-__all__ = ["Conv", "ConvTranspose", "IMPLS", "conv", "conv_transpose", "resolve_impl"]
+from sdjax.models import onednn
+
+__all__ = ["Conv", "ConvTranspose", "IMPLS", "conv", "conv_transpose", "describe_impl", "resolve_impl"]
 
 #: The convolution implementations; "auto" picks one for the default backend.
-IMPLS = ("auto", "fast", "xla")
+IMPLS = ("auto", "fast", "onednn", "xla")
 _DN = ("NHWC", "HWIO", "NHWC")
 #: Feature maps with at most this many output pixels go through im2col + one GEMM.
 _SMALL_PIXELS = 32
@@ -238,26 +241,43 @@ def conv_transpose(x, w, strides=(2, 2)):
     (kh, kw, _, _), (sh, sw) = w.shape, tuple(strides)
     _, H, W, _ = x.shape
     # lax's "SAME" transposed padding: the dilated input is padded by pad_a in front.
-    pad_h, pad_w = (_same_transpose_pad(k, s) for k, s in ((kh, sh), (kw, sw)))
+    pad_h, pad_w = (onednn.same_transpose_pad(k, s) for k, s in ((kh, sh), (kw, sw)))
     rows = _taps(sh * H, kh, sh, lambda a, t: a + t - pad_h)
     cols = _taps(sw * W, kw, sw, lambda a, t: a + t - pad_w)
     return _phase_correlate(x, w, rows, cols, (sh * H, sw * W), swap_channels=False)
 
 
-def _same_transpose_pad(k: int, s: int) -> int:
-    # As jax.lax.conv_transpose computes it for padding="SAME".
-    return k - 1 if s > k - 1 else -(-(k + s - 2) // 2)
-
-
 def resolve_impl(impl: str) -> str:
-    """``"auto"`` -> ``"fast"`` on CPU (XLA:CPU's own transposed convolutions and weight
-    gradients are slow, see ``experiments/bench_layers.py``) and ``"xla"`` elsewhere
-    (cuDNN and the TPU compiler run the plain convolutions best); others unchanged."""
+    """``"auto"`` -> on CPU ``"onednn"`` where its extension loads and the process sees one
+    device, else ``"fast"`` (XLA:CPU's own transposed convolutions and weight gradients are
+    slow, see ``experiments/bench_layers.py``); ``"xla"`` on other backends (cuDNN and the
+    TPU compiler run the plain convolutions best). ``"onednn"`` raises
+    ``OneDNNUnavailable`` saying why where it cannot run; others unchanged."""
     if impl not in IMPLS:
         raise ValueError(f"convolution implementation: expected one of {IMPLS}, got {impl!r}")
+    if impl == "onednn":
+        if jax.default_backend() != "cpu":
+            raise onednn.OneDNNUnavailable(f'conv_impl="onednn" runs on the CPU backend only, '
+                                           f"this process's is {jax.default_backend()!r}")
+        onednn.require()
     if impl == "auto":
-        return "fast" if jax.default_backend() == "cpu" else "xla"
+        if jax.default_backend() != "cpu":
+            return "xla"
+        # With several devices the custom call would gather a sharded batch (no partitioning rule).
+        return "onednn" if jax.device_count() == 1 and onednn.available() else "fast"
     return impl
+
+
+def describe_impl(impl: str) -> str:
+    """One line for run headers: what ``impl`` resolves to here, and why where ``"auto"``
+    could not take oneDNN (e.g. ``fast (XLA; oneDNN not used: no oneDNN headers ...)``)."""
+    got = resolve_impl(impl)
+    if got == "onednn":
+        return f"onednn ({onednn.status()})"
+    if got == "fast" and impl == "auto":
+        why = onednn.unavailable_reason() or f"{jax.device_count()} devices (the custom call is not partitioned)"
+        return f"fast (XLA; oneDNN not used: {why})"
+    return f"{got} (XLA)"
 
 
 class _Switchable:
@@ -274,7 +294,12 @@ class _Switchable:
             return super().__call__(x)
         b = None if self.bias is None else self.bias[...]
         x, w, b = self.promote_dtype((x, self.kernel[...], b), dtype=self.dtype)
-        y = self._fast(x, w)
+        # oneDNN's kernels here are float32 ones; other dtypes take XLA's. Layers whose
+        # smaller feature map has at most _SMALL_PIXELS pixels run faster as "fast"'s
+        # im2col GEMMs or phases than as oneDNN calls (experiments/bench_layers.py).
+        use_onednn = (self.impl == "onednn" and x.dtype == w.dtype == jnp.float32
+                      and self._min_pixels(x, w) > _SMALL_PIXELS)
+        y = self._onednn(x, w) if use_onednn else self._fast(x, w)
         return y if b is None else y + b
 
 
@@ -286,11 +311,23 @@ class Conv(_Switchable, nnx.Conv):
         super().__init__(*args, **kwargs)
         self._set_impl(impl)
 
-    def _fast(self, x, w):
+    def _pads(self, x, w):
         pad = self.padding
         if isinstance(pad, str):
             pad = lax.padtype_to_pads(x.shape[1:3], w.shape[:2], self.strides, pad)
-        return conv(x, w, self.strides, pad)
+        return pad
+
+    def _fast(self, x, w):
+        return conv(x, w, self.strides, self._pads(x, w))
+
+    def _min_pixels(self, x, w):
+        (pt, pb), (pl, pr) = self._pads(x, w)
+        ho = _out_size(x.shape[1], w.shape[0], self.strides[0], pt, pb)
+        wo = _out_size(x.shape[2], w.shape[1], self.strides[1], pl, pr)
+        return min(ho * wo, x.shape[1] * x.shape[2])
+
+    def _onednn(self, x, w):
+        return onednn.conv(x, w, self.strides, self._pads(x, w))
 
 
 class ConvTranspose(_Switchable, nnx.ConvTranspose):
@@ -305,3 +342,9 @@ class ConvTranspose(_Switchable, nnx.ConvTranspose):
 
     def _fast(self, x, w):
         return conv_transpose(x, w, self.strides)
+
+    def _min_pixels(self, x, w):
+        return x.shape[1] * x.shape[2]
+
+    def _onednn(self, x, w):
+        return onednn.conv_transpose(x, w, self.strides)

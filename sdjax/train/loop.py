@@ -48,6 +48,7 @@ from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.errors import ArgumentError
 from sdjax.train.checkpoint import Checkpoints
 from sdjax.models import predict_depths
+from sdjax.models.layers import describe_impl
 from sdjax.train.state import create
 from sdjax.train.step import check_finite, make_train_step, mesh, process_rows, replicate, shard_batch
 from sdjax.visual import depth_colour, to_uint8, write_rgb
@@ -211,6 +212,8 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
     lock = _workdir_lock(workdir) if _primary() else contextlib.nullcontext()
     if config.map_free_changes() and _primary():
         print(f"sdjax train: {config.map_free_changes()}")
+    if _primary():
+        print(f"sdjax train: convolutions: {describe_impl(config.depth.conv_impl)}")
     with lock:
         return _train(config, workdir, show_progress=show_progress, source=source)
 

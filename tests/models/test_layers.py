@@ -9,6 +9,7 @@ from jax.test_util import check_grads
 
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
+from sdjax.models import onednn
 from tests.pullbacks import values_and_pullbacks
 
 DN = ("NHWC", "HWIO", "NHWC")
@@ -70,12 +71,12 @@ def test_layers_keep_flax_parameters_and_reject_bad_options():
     with pytest.raises(ValueError, match="SAME"):
         L.ConvTranspose(3, 4, (3, 3), strides=(2, 2), padding="VALID", rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="conv_impl"):
-        DepthNetConfig(conv_impl="onednn")
+        DepthNetConfig(conv_impl="mkldnn")
 
 
 def test_depth_network_fast_equals_xla_values_and_gradients():
     """The whole dual-encoder network, both implementations, the same parameters."""
-    cfg = DepthNetConfig(width=0.125)
+    cfg = DepthNetConfig(width=0.125, conv_impl="fast")
     fast = DepthNet(cfg, rngs=nnx.Rngs(0))
     plain = DepthNet(DepthNetConfig(width=0.125, conv_impl="xla"), rngs=nnx.Rngs(0))
     gf, pf = nnx.split(fast, nnx.Param)
@@ -97,9 +98,11 @@ def test_depth_network_fast_equals_xla_values_and_gradients():
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(b))))
 
 
-def test_auto_picks_the_fast_layers_on_cpu_and_xla_elsewhere(monkeypatch):
+def test_auto_picks_onednn_or_the_fast_layers_on_cpu_and_xla_elsewhere(monkeypatch):
     assert DepthNetConfig().conv_impl == "auto"
-    assert L.resolve_impl("auto") == ("fast" if jax.default_backend() == "cpu" else "xla")
+    on_cpu = "onednn" if jax.device_count() == 1 and onednn.available() else "fast"
+    assert L.resolve_impl("auto") == (on_cpu if jax.default_backend() == "cpu" else "xla")
+    assert L.describe_impl("auto").startswith(L.resolve_impl("auto"))
     assert L.Conv(3, 4, (3, 3), rngs=nnx.Rngs(0)).impl == L.resolve_impl("auto")
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     assert L.resolve_impl("auto") == "xla" and L.resolve_impl("fast") == "fast"

@@ -1,0 +1,280 @@
+r"""oneDNN's convolutions inside XLA:CPU, through the XLA FFI (optional: the ``onednn`` extra).
+
+XLA:CPU's own convolution kernels run the depth network's weight gradients at 40-70
+GFLOP/s on an AVX-512 core, where oneDNN (the library PyTorch runs on CPUs) reaches
+~300 (``experiments/bench_layers.py``). This module calls oneDNN's forward, input-gradient
+and weight-gradient convolution primitives from inside jitted code: three XLA FFI
+handlers (``onednn_conv.cc``, beside this file) registered with
+``jax.ffi.register_ffi_target`` and joined by a ``custom_vjp``. ``conv`` and
+``conv_transpose`` compute what ``sdjax.models.layers.conv`` / ``conv_transpose`` (and
+``lax``) compute, to float rounding, values and gradients (``tests/models/test_onednn.py``).
+
+**Where oneDNN comes from.** ``pip install 'sdjax[onednn]'`` brings Intel's PyPI wheels
+``onednn-cpu-gomp`` (``libdnnl.so``, the native-CPU build threaded by GNU OpenMP;
+the newer ``onednn`` wheel is a SYCL build that finds no CPU device without Intel's
+OpenCL runtime) and ``onednn-devel-cpu-gomp`` (its headers) into the environment's
+``lib/`` and ``include/``. ``SDJAX_ONEDNN_ROOT`` points at another installation (a folder
+with ``include/oneapi/dnnl/dnnl.hpp`` and ``lib/libdnnl.so``; oneDNN 3.x).
+
+**Building.** The handlers are compiled on first use with the C++ compiler (``$CXX``, else
+``g++`` or ``c++``) against those headers and jaxlib's FFI headers
+(``jax.ffi.include_dir()``), into ``$SDJAX_CACHE_DIR`` (default ``~/.cache/sdjax``) under a
+name that hashes the source, the flags and the versions, so a jaxlib or oneDNN upgrade
+rebuilds; about 5 s, once. Compiling at install time instead would put jaxlib and the
+oneDNN headers into every install's build environment, the plain one included; this way
+installing without the extra, or without a compiler, is unchanged (pure XLA).
+
+**When it runs.** ``conv_impl="onednn"`` asks for it (an error that says why when it cannot
+load); ``"auto"`` takes it on a CPU backend with one device when it loads, else
+``"fast"`` — with several devices XLA would have to gather a sharded batch onto every
+device around each call (the custom call has no partitioning rule), so the partitioned
+XLA layers are kept there. Only float32 runs through oneDNN; other dtypes take ``"fast"``.
+
+``status()`` says which, and why: the training and benchmark headers print it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import sysconfig
+import tempfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["OneDNNUnavailable", "available", "build", "conv", "conv_transpose", "require", "same_transpose_pad", "status",
+           "unavailable_reason"]
+
+SOURCE = Path(__file__).with_name("onednn_conv.cc")
+_TARGETS = {"fwd": "SdjaxConvForward", "dx": "SdjaxConvInputGrad", "dw": "SdjaxConvWeightGrad"}
+_FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-w")
+#: What to install for the extension (the README and the error messages say it).
+INSTALL_HINT = "pip install 'sdjax[onednn]' (Intel's onednn-cpu-gomp wheels) and a C++ compiler"
+
+
+class OneDNNUnavailable(RuntimeError):
+    """The oneDNN extension cannot be built or loaded here; the message says why."""
+
+
+def _root() -> Path:
+    env = os.environ.get("SDJAX_ONEDNN_ROOT")
+    return Path(env) if env else Path(sysconfig.get_paths()["data"])
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("SDJAX_CACHE_DIR")
+    return Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "sdjax"
+
+
+def _compiler() -> str | None:
+    return os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
+
+
+def _locate() -> tuple[Path, Path, str]:
+    """(include dir, lib dir, compiler), or ``OneDNNUnavailable`` naming what is missing."""
+    root = _root()
+    inc, lib = root / "include", root / "lib"
+    where = f"SDJAX_ONEDNN_ROOT={root}" if os.environ.get("SDJAX_ONEDNN_ROOT") else f"this environment ({root})"
+    if not (inc / "oneapi" / "dnnl" / "dnnl.hpp").is_file():
+        raise OneDNNUnavailable(f"no oneDNN headers (include/oneapi/dnnl/dnnl.hpp) in {where}; {INSTALL_HINT}")
+    if not (lib / "libdnnl.so").exists():
+        raise OneDNNUnavailable(f"no oneDNN library (lib/libdnnl.so) in {where}; {INSTALL_HINT}")
+    cxx = _compiler()
+    if cxx is None:
+        raise OneDNNUnavailable(f"no C++ compiler (set CXX, or install g++) to build {SOURCE.name}; {INSTALL_HINT}")
+    return inc, lib, cxx
+
+
+def build(*, force: bool = False) -> Path:
+    """Compiles the FFI handlers (once per source, flags and versions) and returns the
+    shared library's path; ``OneDNNUnavailable`` with the compiler's output if it fails."""
+    inc, lib, cxx = _locate()
+    ffi_inc = Path(jax.ffi.include_dir())
+    version = (inc / "oneapi" / "dnnl" / "dnnl_version.h").read_bytes()
+    tag = hashlib.sha256(b"\0".join([SOURCE.read_bytes(), " ".join(_FLAGS).encode(), cxx.encode(),
+                                     str(inc).encode(), str(lib).encode(), version,
+                                     jax.lib.__version__.encode()])).hexdigest()[:16]
+    out = _cache_dir() / f"sdjax_onednn_{tag}.so"
+    if out.exists() and not force:
+        return out
+    # Several processes may build at once (multi-process training): each writes its own
+    # file and renames it into place.
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
+    except OSError as e:
+        raise OneDNNUnavailable(f"cannot write the build folder {out.parent} ({e}); set SDJAX_CACHE_DIR") from e
+    os.close(fd)
+    # RPATH (not RUNPATH) so that libdnnl's own dependencies resolve from the same folder.
+    cmd = [cxx, *_FLAGS, f"-I{ffi_inc}", f"-I{inc}", str(SOURCE), f"-L{lib}", "-ldnnl",
+           f"-Wl,--disable-new-dtags,-rpath,{lib}", "-o", tmp]
+    try:
+        try:
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        except (OSError, subprocess.TimeoutExpired) as e:
+            raise OneDNNUnavailable(f"building {SOURCE.name} failed ({' '.join(cmd)}): {e}") from e
+        if done.returncode != 0:
+            tail = "\n".join((done.stderr or done.stdout).strip().splitlines()[-15:])
+            raise OneDNNUnavailable(f"building {SOURCE.name} failed ({' '.join(cmd)}):\n{tail}")
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+@functools.cache
+def _load() -> ctypes.CDLL:
+    path = build()
+    try:
+        so = ctypes.CDLL(str(path))
+    except OSError as e:
+        raise OneDNNUnavailable(f"loading {path} failed: {e}") from e
+    for name in _TARGETS.values():
+        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(so, name)), platform="cpu")
+    so.sdjax_onednn_version.restype = ctypes.c_char_p
+    return so
+
+
+def unavailable_reason() -> str | None:
+    """Why the extension cannot run here (``None``: it can; built and loaded on first call)."""
+    try:
+        _load()
+    except OneDNNUnavailable as e:
+        return str(e)
+    return None
+
+
+def available() -> bool:
+    """Whether ``conv_impl="onednn"`` can run (builds and loads the extension once)."""
+    return unavailable_reason() is None
+
+
+def status() -> str:
+    """One line for run headers: the oneDNN version that runs, or why it does not."""
+    why = unavailable_reason()
+    return f"oneDNN {_load().sdjax_onednn_version().decode()}" if why is None else f"oneDNN unavailable: {why}"
+
+
+def require() -> None:
+    """Raises ``OneDNNUnavailable`` (saying why) unless the extension runs here."""
+    why = unavailable_reason()
+    if why is not None:
+        raise OneDNNUnavailable(f'conv_impl="onednn": {why}')
+
+
+# --- the operations ---------------------------------------------------------------------
+
+def _call(which: str, out_shape, a, b, strides, pads):
+    return jax.ffi.ffi_call(_TARGETS[which], jax.ShapeDtypeStruct(tuple(out_shape), jnp.float32),
+                            vmap_method="sequential")(
+        a, b, sh=strides[0], sw=strides[1], pt=pads[0], pl=pads[1])
+
+
+def _linear_op(primal: str, adjoint: str, *, transposed: bool):
+    """A convolution (``transposed=False``: ``y = fwd(x, w)``) or its transpose
+    (``y = dx(x, w)``) as a ``custom_vjp`` over the three kernels: the input's cotangent is
+    the other of ``fwd`` / ``dx``, the kernel's is ``dw`` of the underlying convolution's
+    input and output gradient (for the transpose: the cotangent and the input)."""
+
+    @functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3, 4))
+    def op(a, w, strides, pads, out_shape):
+        return _call(primal, out_shape, a, w, strides, pads)
+
+    def fwd(a, w, strides, pads, out_shape):
+        return op(a, w, strides, pads, out_shape), (a, w)
+
+    def bwd(strides, pads, out_shape, res, g):
+        a, w = res
+        x, dy = (g, a) if transposed else (a, g)
+        return _call(adjoint, a.shape, g, w, strides, pads), _call("dw", w.shape, x, dy, strides, pads)
+
+    op.defvjp(fwd, bwd)
+    return op
+
+
+_conv = _linear_op("fwd", "dx", transposed=False)
+# A transposed convolution is the input gradient of the strided convolution that maps its
+# output back to its input.
+_conv_t = _linear_op("dx", "fwd", transposed=True)
+
+
+def same_transpose_pad(k: int, s: int) -> int:
+    """The leading padding of the dilated input in ``lax.conv_transpose(..., "SAME")``
+    (kernel ``k``, stride ``s``), as JAX computes it; shared with ``sdjax.models.layers``."""
+    return k - 1 if s > k - 1 else -(-(k + s - 2) // 2)
+
+
+def _check(name: str, x, w):
+    if x.ndim != 4 or w.ndim != 4 or x.shape[3] != w.shape[2]:
+        raise ValueError(f"onednn.{name}: expected x [N, H, W, C] and w [kh, kw, C, Co], got {x.shape} and {w.shape}")
+    if x.dtype != jnp.float32 or w.dtype != jnp.float32:
+        raise TypeError(f"onednn.{name}: float32 only, got {x.dtype} and {w.dtype}")
+
+
+def _fit(x, axis: int, k: int, s: int, lo: int, hi: int):
+    """Crops ``x`` along ``axis`` so that the leading pad is >= 0 and the input ends where
+    the last window does (what oneDNN's shape check wants); returns (x, lo, out size)."""
+    if lo < 0:
+        x = jax.lax.slice_in_dim(x, -lo, None, axis=axis)
+        lo = 0
+    n = x.shape[axis]
+    out = (n + lo + hi - k) // s + 1
+    if out < 1:
+        raise ValueError(f"convolution: kernel {k} with padding ({lo}, {hi}) is larger than the input ({n})")
+    end = (out - 1) * s + k - lo  # the input rows the windows reach, padding excluded
+    if end < n:
+        x = jax.lax.slice_in_dim(x, 0, end, axis=axis)
+    return x, lo, out
+
+
+def conv(x, w, strides=(1, 1), padding=((0, 0), (0, 0))):
+    """``lax.conv_general_dilated(x, w, strides, padding)`` in NHWC / HWIO, float32, run by
+    oneDNN (forward, input and weight gradients).
+
+    Args:
+      x: ``[N, H, W, C]`` float32.
+      w: ``[kh, kw, C, Co]`` float32.
+      strides: ``(sh, sw)``.
+      padding: ``((top, bottom), (left, right))`` (negative values crop).
+
+    Returns:
+      ``[N, Ho, Wo, Co]``.
+    """
+    _check("conv", x, w)
+    (sh, sw), ((pt, pb), (pl, pr)) = tuple(strides), tuple(tuple(p) for p in padding)
+    x, pt, Ho = _fit(x, 1, w.shape[0], sh, pt, pb)
+    x, pl, Wo = _fit(x, 2, w.shape[1], sw, pl, pr)
+    return _conv(x, w, (sh, sw), (pt, pl), (x.shape[0], Ho, Wo, w.shape[3]))
+
+
+def conv_transpose(x, w, strides=(2, 2)):
+    """``lax.conv_transpose(x, w, strides, "SAME")`` (NHWC / HWIO, the kernel not flipped:
+    Flax's ``ConvTranspose``), float32, run by oneDNN.
+
+    ``y[o] = sum_{s i + t' = o + pad} x[i] w[t]`` with ``t' = k - 1 - t``: oneDNN's input
+    gradient of a stride-``s`` convolution with the flipped, channel-swapped kernel and
+    leading padding ``k - 1 - pad``, ``pad`` being lax's "SAME" padding of the dilated input.
+
+    Args:
+      x: ``[N, H, W, C]`` float32.
+      w: ``[kh, kw, C, Co]`` float32.
+      strides: ``(sh, sw)``.
+
+    Returns:
+      ``[N, sh H, sw W, Co]``.
+    """
+    _check("conv_transpose", x, w)
+    (kh, kw, _, _), (sh, sw) = w.shape, tuple(strides)
+    pads = tuple(k - 1 - same_transpose_pad(k, s) for k, s in ((kh, sh), (kw, sw)))
+    # The convolution it transposes must reach the output's last row: k - s - pad >= 0.
+    if any(p < 0 or k - s - p < 0 for p, k, s in zip(pads, (kh, kw), (sh, sw))):
+        raise ValueError(f"onednn.conv_transpose: kernel {w.shape[:2]} with strides {strides} is not supported")
+    w_conv = jnp.swapaxes(w[::-1, ::-1], 2, 3)
+    return _conv_t(x, w_conv, (sh, sw), pads, (x.shape[0], sh * x.shape[1], sw * x.shape[2], w.shape[3]))

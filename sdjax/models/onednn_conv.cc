@@ -1,0 +1,204 @@
+// oneDNN's 2-D convolution as three XLA FFI handlers (forward, input gradient, weight
+// gradient), in the layouts Flax holds: activations NHWC, kernels HWIO, float32.
+//
+// Built on first use by sdjax/models/onednn.py against the headers of the PyPI wheels
+// `onednn-devel` (oneDNN) and jaxlib (XLA FFI); see that module for why and how.
+//
+// oneDNN picks its own kernel layout (format_tag::any: blocked, for AVX-512) and the
+// kernel is reordered to and from HWIO around each call; activations stay NHWC, which the
+// brgemm convolutions read directly, so no activation is copied.
+
+#include <array>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <tuple>
+
+#include "oneapi/dnnl/dnnl.hpp"
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+using dnnl::memory;
+using tag = dnnl::memory::format_tag;
+using dt = dnnl::memory::data_type;
+
+namespace {
+
+dnnl::engine& cpu_engine() {
+  static dnnl::engine eng(dnnl::engine::kind::cpu, 0);
+  return eng;
+}
+
+// One convolution's shape: input N, C, H, W; kernel kh, kw, Co; strides; padding.
+using Key = std::array<int64_t, 12>;
+
+struct Prims {
+  dnnl::convolution_forward::primitive_desc fwd_pd;
+  dnnl::convolution_forward fwd;
+  dnnl::convolution_backward_data::primitive_desc bwd_data_pd;
+  dnnl::convolution_backward_data bwd_data;
+  dnnl::convolution_backward_weights::primitive_desc bwd_weights_pd;
+  dnnl::convolution_backward_weights bwd_weights;
+  memory::desc w_user;  // HWIO, as XLA holds it
+};
+
+// Descriptors are built once per shape (building one takes longer than some of the
+// small convolutions run); XLA may call handlers from several threads at once.
+const Prims& prims(const Key& k) {
+  static std::mutex mu;
+  static std::map<Key, std::unique_ptr<Prims>> cache;
+  std::lock_guard<std::mutex> lock(mu);
+  auto it = cache.find(k);
+  if (it != cache.end()) return *it->second;
+  auto [N, C, H, W, kh, kw, Co, sh, sw, pt, pl, Ho_Wo] = k;
+  const int64_t Ho = Ho_Wo >> 32, Wo = Ho_Wo & 0xffffffff;
+  const int64_t pb = (Ho - 1) * sh + kh - H - pt, pr = (Wo - 1) * sw + kw - W - pl;
+  if (pb < 0 || pr < 0 || pt < 0 || pl < 0)
+    throw std::invalid_argument("padding must be >= 0 and the input must end at the last window");
+  auto& eng = cpu_engine();
+  memory::desc x_md({N, C, H, W}, dt::f32, tag::nhwc);
+  memory::desc y_md({N, Co, Ho, Wo}, dt::f32, tag::nhwc);
+  memory::desc w_any({Co, C, kh, kw}, dt::f32, tag::any);
+  memory::dims strides{sh, sw}, pad_l{pt, pl}, pad_r{pb, pr};
+  auto p = std::make_unique<Prims>();
+  p->w_user = memory::desc({Co, C, kh, kw}, dt::f32, tag::hwio);
+  p->fwd_pd = dnnl::convolution_forward::primitive_desc(
+      eng, dnnl::prop_kind::forward_training, dnnl::algorithm::convolution_direct, x_md,
+      w_any, y_md, strides, pad_l, pad_r);
+  p->fwd = dnnl::convolution_forward(p->fwd_pd);
+  p->bwd_data_pd = dnnl::convolution_backward_data::primitive_desc(
+      eng, dnnl::algorithm::convolution_direct, x_md, w_any, y_md, strides, pad_l, pad_r,
+      p->fwd_pd);
+  p->bwd_data = dnnl::convolution_backward_data(p->bwd_data_pd);
+  p->bwd_weights_pd = dnnl::convolution_backward_weights::primitive_desc(
+      eng, dnnl::algorithm::convolution_direct, x_md, w_any, y_md, strides, pad_l, pad_r,
+      p->fwd_pd);
+  p->bwd_weights = dnnl::convolution_backward_weights(p->bwd_weights_pd);
+  return *(cache[k] = std::move(p));
+}
+
+Key key(ffi::Span<const int64_t> x, ffi::Span<const int64_t> w, ffi::Span<const int64_t> y,
+        int64_t sh, int64_t sw, int64_t pt, int64_t pl) {
+  return {x[0], x[3], x[1], x[2], w[0], w[1], w[3], sh, sw, pt, pl, (y[1] << 32) | y[2]};
+}
+
+// A kernel in the layout `want`, from (or, with `back`, to) XLA's HWIO buffer.
+memory kernel_as(const memory::desc& want, const memory::desc& user, void* data,
+                 dnnl::stream& s, bool back) {
+  auto& eng = cpu_engine();
+  memory user_mem(user, eng, data);
+  if (want == user) return user_mem;
+  memory mem(want, eng);
+  if (!back) dnnl::reorder(user_mem, mem).execute(s, user_mem, mem);
+  return mem;
+}
+
+// One oneDNN call at a time. XLA:CPU runs independent operations on several threads
+// (the two encoders' backward passes, say); two oneDNN primitives started at once from two
+// of them, each with an OpenMP team as wide as the machine, hung the step here (a weight
+// gradient spinning forever on a 2-core machine), and the library's default scratchpad
+// is shared between primitives. Each call already uses every core; one thread per call
+// with calls in parallel instead was measured slower (5.0 s a step against 4.1-4.5).
+std::mutex& exec_mutex() {
+  static std::mutex mu;
+  return mu;
+}
+
+template <typename F>
+ffi::Error guarded(F&& f) {
+  try {
+    std::lock_guard<std::mutex> lock(exec_mutex());
+    f();
+    return ffi::Error::Success();
+  } catch (const dnnl::error& e) {
+    return ffi::Error(ffi::ErrorCode::kInternal, std::string("oneDNN: ") + e.what());
+  } catch (const std::exception& e) {
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, std::string("sdjax oneDNN convolution: ") + e.what());
+  }
+}
+
+ffi::Error ConvForward(ffi::Buffer<ffi::F32, 4> x, ffi::Buffer<ffi::F32, 4> w,
+                       ffi::ResultBuffer<ffi::F32, 4> y, int64_t sh, int64_t sw, int64_t pt,
+                       int64_t pl) {
+  return guarded([&] {
+    const Prims& p = prims(key(x.dimensions(), w.dimensions(), y->dimensions(), sh, sw, pt, pl));
+    auto& eng = cpu_engine();
+    dnnl::stream s(eng);
+    memory x_mem(p.fwd_pd.src_desc(), eng, x.untyped_data());
+    memory y_mem(p.fwd_pd.dst_desc(), eng, y->untyped_data());
+    memory w_mem = kernel_as(p.fwd_pd.weights_desc(), p.w_user, w.untyped_data(), s, false);
+    p.fwd.execute(s, {{DNNL_ARG_SRC, x_mem}, {DNNL_ARG_WEIGHTS, w_mem}, {DNNL_ARG_DST, y_mem}});
+    s.wait();
+  });
+}
+
+ffi::Error ConvInputGrad(ffi::Buffer<ffi::F32, 4> dy, ffi::Buffer<ffi::F32, 4> w,
+                         ffi::ResultBuffer<ffi::F32, 4> dx, int64_t sh, int64_t sw, int64_t pt,
+                         int64_t pl) {
+  return guarded([&] {
+    const Prims& p = prims(key(dx->dimensions(), w.dimensions(), dy.dimensions(), sh, sw, pt, pl));
+    auto& eng = cpu_engine();
+    dnnl::stream s(eng);
+    memory dy_mem(p.bwd_data_pd.diff_dst_desc(), eng, dy.untyped_data());
+    memory dx_mem(p.bwd_data_pd.diff_src_desc(), eng, dx->untyped_data());
+    memory w_mem = kernel_as(p.bwd_data_pd.weights_desc(), p.w_user, w.untyped_data(), s, false);
+    p.bwd_data.execute(
+        s, {{DNNL_ARG_DIFF_DST, dy_mem}, {DNNL_ARG_WEIGHTS, w_mem}, {DNNL_ARG_DIFF_SRC, dx_mem}});
+    s.wait();
+  });
+}
+
+ffi::Error ConvWeightGrad(ffi::Buffer<ffi::F32, 4> x, ffi::Buffer<ffi::F32, 4> dy,
+                          ffi::ResultBuffer<ffi::F32, 4> dw, int64_t sh, int64_t sw, int64_t pt,
+                          int64_t pl) {
+  return guarded([&] {
+    const Prims& p = prims(key(x.dimensions(), dw->dimensions(), dy.dimensions(), sh, sw, pt, pl));
+    auto& eng = cpu_engine();
+    dnnl::stream s(eng);
+    memory x_mem(p.bwd_weights_pd.src_desc(), eng, x.untyped_data());
+    memory dy_mem(p.bwd_weights_pd.diff_dst_desc(), eng, dy.untyped_data());
+    memory dw_mem =
+        kernel_as(p.bwd_weights_pd.diff_weights_desc(), p.w_user, dw->untyped_data(), s, true);
+    p.bwd_weights.execute(
+        s, {{DNNL_ARG_SRC, x_mem}, {DNNL_ARG_DIFF_DST, dy_mem}, {DNNL_ARG_DIFF_WEIGHTS, dw_mem}});
+    if (dw_mem.get_desc() != p.w_user) {
+      memory user(p.w_user, eng, dw->untyped_data());
+      dnnl::reorder(dw_mem, user).execute(s, dw_mem, user);
+    }
+    s.wait();
+  });
+}
+
+}  // namespace
+
+// The macro below cannot take a template argument list with a comma in it.
+using F32x4 = ffi::Buffer<ffi::F32, 4>;
+
+#define SDJAX_CONV_HANDLER(name, fn)             \
+  XLA_FFI_DEFINE_HANDLER_SYMBOL(                  \
+      name, fn,                                   \
+      ffi::Ffi::Bind()                            \
+          .Arg<F32x4>()                          \
+          .Arg<F32x4>()                          \
+          .Ret<F32x4>()                          \
+          .Attr<int64_t>("sh")                    \
+          .Attr<int64_t>("sw")                    \
+          .Attr<int64_t>("pt")                    \
+          .Attr<int64_t>("pl"));
+
+SDJAX_CONV_HANDLER(SdjaxConvForward, ConvForward)
+SDJAX_CONV_HANDLER(SdjaxConvInputGrad, ConvInputGrad)
+SDJAX_CONV_HANDLER(SdjaxConvWeightGrad, ConvWeightGrad)
+
+// The oneDNN version the extension runs, for the benchmark's report.
+extern "C" const char* sdjax_onednn_version() {
+  static std::string v = [] {
+    const dnnl_version_t* d = dnnl_version();
+    return std::to_string(d->major) + "." + std::to_string(d->minor) + "." +
+           std::to_string(d->patch) + " (" + d->hash + ")";
+  }();
+  return v.c_str();
+}
