@@ -84,14 +84,6 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
     compile_s = time.perf_counter() - t0
     onednn_calls = onednn_kernels(compiled.as_text())
     cost = compiled.cost_analysis()
-    if onednn_calls:
-        # XLA's cost analysis does not see inside the oneDNN calls: count the same step's
-        # FLOPs with XLA's own convolutions (lowered, not compiled).
-        fast = dataclasses.replace(cfg, depth=dataclasses.replace(cfg.depth, conv_impl="fast"))
-        model_f, state_f = create(fast)
-        cost = make_train_step(model_f).lower(*shard(state_f, source.batch(0, batch))).cost_analysis()
-    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    flops = float(cost.get("flops", float("nan")))
     state, m = compiled(state, host)  # the first run allocates; not timed
     jax.block_until_ready(m)
     times = []
@@ -110,11 +102,21 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
     infer = _median_time(lambda: depth_fn(state.params, x, s), infer_runs)
     pose = _median_time(lambda: pose_fn(state.params, images["images"]), infer_runs)
     params = sum(int(x.size) for x in jax.tree.leaves(state.params))
+    peak_mb = _peak_memory_mb()
+    if onednn_calls:
+        # XLA's cost analysis does not see inside the oneDNN calls: count the same step's
+        # FLOPs with XLA's own convolutions (lowered, not compiled; after the memory peak
+        # is read, which this second model would raise).
+        fast = dataclasses.replace(cfg, depth=dataclasses.replace(cfg.depth, conv_impl="fast"))
+        model_f, state_f = create(fast)
+        cost = make_train_step(model_f).lower(*shard(state_f, source.batch(0, batch))).cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    flops = float(cost.get("flops", float("nan")))
     return {"height": cfg.height, "width": cfg.width, "batch": batch, "params": params, "compile_s": compile_s,
             "step_median_s": step_s,
             "snippets_per_s": batch / step_s, "gflop_per_step": flops / 1e9, "gflops": flops / 1e9 / step_s,
             "peak_fraction": flops / 1e9 / step_s / peak, "infer_median_ms": infer * 1e3, "pose_median_ms": pose * 1e3,
-            "peak_memory_mb": _peak_memory_mb(), "onednn_calls": onednn_calls}
+            "peak_memory_mb": peak_mb, "onednn_calls": onednn_calls}
 
 
 def main() -> None:
