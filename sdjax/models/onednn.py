@@ -58,8 +58,10 @@ _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-w")
 INSTALL_HINT = "pip install 'sdjax[onednn]' (Intel's onednn-cpu-gomp wheels) and a C++ compiler"
 
 
-class OneDNNUnavailable(RuntimeError):
-    """The oneDNN extension cannot be built or loaded here; the message says why."""
+class OneDNNUnavailable(ValueError):
+    """The oneDNN extension cannot be built or loaded here; the message says why. A
+    ``ValueError``: asking for ``conv_impl="onednn"`` here is a value this machine cannot
+    honour (the command line reports it as bad input, exit status 2)."""
 
 
 def _root() -> Path:

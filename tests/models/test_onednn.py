@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from jax import lax
 from jax.test_util import check_grads
 
+from sdjax import cli
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
 from sdjax.models import onednn
@@ -161,7 +162,7 @@ def fresh_extension(monkeypatch, tmp_path):
     onednn._load.cache_clear()
 
 
-def test_without_onednn_auto_falls_back_and_onednn_says_why(fresh_extension, tmp_path):
+def test_without_onednn_auto_falls_back_and_onednn_says_why(fresh_extension, tmp_path, capsys):
     fresh_extension.setenv("SDJAX_ONEDNN_ROOT", str(tmp_path / "nowhere"))
     why = onednn.unavailable_reason()
     assert why is not None and "no oneDNN headers" in why and "nowhere" in why and "sdjax[onednn]" in why
@@ -172,6 +173,12 @@ def test_without_onednn_auto_falls_back_and_onednn_says_why(fresh_extension, tmp
         L.resolve_impl("onednn")
     with pytest.raises(onednn.OneDNNUnavailable, match="no oneDNN headers"):
         DepthNet(DepthNetConfig(width=0.125, conv_impl="onednn"), rngs=nnx.Rngs(0))
+    # The command line: bad input (exit 2) naming the option and the reason, no traceback.
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["train", "--config", "synthetic_small", "--workdir", str(tmp_path / "run"),
+                  "--set", "depth.conv_impl=onednn", "--no-progress"])
+    assert exit_.value.code == 2
+    assert 'conv_impl="onednn": no oneDNN headers' in capsys.readouterr().err
 
 
 @needs_onednn
