@@ -275,8 +275,9 @@ def conv_transpose(x, w, strides=(2, 2)):
     _check("conv_transpose", x, w)
     (kh, kw, _, _), (sh, sw) = w.shape, tuple(strides)
     pads = tuple(k - 1 - same_transpose_pad(k, s) for k, s in ((kh, sh), (kw, sw)))
-    # The convolution it transposes must reach the output's last row: k - s - pad >= 0.
-    if any(p < 0 or k - s - p < 0 for p, k, s in zip(pads, (kh, kw), (sh, sw))):
+    # The convolution it transposes must reach the output's last row: k - s - pad >= 0
+    # (pad = k - 1 - same_transpose_pad >= 0 always).
+    if any(k - s - p < 0 for p, k, s in zip(pads, (kh, kw), (sh, sw))):
         raise ValueError(f"onednn.conv_transpose: kernel {w.shape[:2]} with strides {strides} is not supported")
     w_conv = jnp.swapaxes(w[::-1, ::-1], 2, 3)
     return _conv_t(x, w_conv, (sh, sw), pads, (x.shape[0], sh * x.shape[1], sw * x.shape[2], w.shape[3]))

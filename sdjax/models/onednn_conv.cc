@@ -2,7 +2,7 @@
 // gradient), in the layouts Flax holds: activations NHWC, kernels HWIO, float32.
 //
 // Built on first use by sdjax/models/onednn.py against the headers of the PyPI wheels
-// `onednn-devel` (oneDNN) and jaxlib (XLA FFI); see that module for why and how.
+// `onednn-devel-cpu-gomp` (oneDNN) and jaxlib (XLA FFI); see that module for why and how.
 //
 // oneDNN picks its own kernel layout (format_tag::any: blocked, for AVX-512) and the
 // kernel is reordered to and from HWIO around each call; activations stay NHWC, which the
@@ -15,7 +15,6 @@
 #include <mutex>
 #include <stdexcept>
 #include <string>
-#include <tuple>
 
 #include "oneapi/dnnl/dnnl.hpp"
 #include "xla/ffi/api/ffi.h"
@@ -32,8 +31,9 @@ dnnl::engine& cpu_engine() {
   return eng;
 }
 
-// One convolution's shape: input N, C, H, W; kernel kh, kw, Co; strides; padding.
-using Key = std::array<int64_t, 12>;
+// One convolution's shape: input N, C, H, W; kernel kh, kw, Co; strides; leading
+// padding; output Ho, Wo (the trailing padding follows from them).
+using Key = std::array<int64_t, 13>;
 
 struct Prims {
   dnnl::convolution_forward::primitive_desc fwd_pd;
@@ -53,8 +53,7 @@ const Prims& prims(const Key& k) {
   std::lock_guard<std::mutex> lock(mu);
   auto it = cache.find(k);
   if (it != cache.end()) return *it->second;
-  auto [N, C, H, W, kh, kw, Co, sh, sw, pt, pl, Ho_Wo] = k;
-  const int64_t Ho = Ho_Wo >> 32, Wo = Ho_Wo & 0xffffffff;
+  auto [N, C, H, W, kh, kw, Co, sh, sw, pt, pl, Ho, Wo] = k;
   const int64_t pb = (Ho - 1) * sh + kh - H - pt, pr = (Wo - 1) * sw + kw - W - pl;
   if (pb < 0 || pr < 0 || pt < 0 || pl < 0)
     throw std::invalid_argument("padding must be >= 0 and the input must end at the last window");
@@ -82,17 +81,17 @@ const Prims& prims(const Key& k) {
 
 Key key(ffi::Span<const int64_t> x, ffi::Span<const int64_t> w, ffi::Span<const int64_t> y,
         int64_t sh, int64_t sw, int64_t pt, int64_t pl) {
-  return {x[0], x[3], x[1], x[2], w[0], w[1], w[3], sh, sw, pt, pl, (y[1] << 32) | y[2]};
+  return {x[0], x[3], x[1], x[2], w[0], w[1], w[3], sh, sw, pt, pl, y[1], y[2]};
 }
 
-// A kernel in the layout `want`, from (or, with `back`, to) XLA's HWIO buffer.
+// XLA's HWIO kernel `data` in the layout `want` (in place when it already is).
 memory kernel_as(const memory::desc& want, const memory::desc& user, void* data,
-                 dnnl::stream& s, bool back) {
+                 dnnl::stream& s) {
   auto& eng = cpu_engine();
   memory user_mem(user, eng, data);
   if (want == user) return user_mem;
   memory mem(want, eng);
-  if (!back) dnnl::reorder(user_mem, mem).execute(s, user_mem, mem);
+  dnnl::reorder(user_mem, mem).execute(s, user_mem, mem);
   return mem;
 }
 
@@ -129,7 +128,7 @@ ffi::Error ConvForward(ffi::Buffer<ffi::F32, 4> x, ffi::Buffer<ffi::F32, 4> w,
     dnnl::stream s(eng);
     memory x_mem(p.fwd_pd.src_desc(), eng, x.untyped_data());
     memory y_mem(p.fwd_pd.dst_desc(), eng, y->untyped_data());
-    memory w_mem = kernel_as(p.fwd_pd.weights_desc(), p.w_user, w.untyped_data(), s, false);
+    memory w_mem = kernel_as(p.fwd_pd.weights_desc(), p.w_user, w.untyped_data(), s);
     p.fwd.execute(s, {{DNNL_ARG_SRC, x_mem}, {DNNL_ARG_WEIGHTS, w_mem}, {DNNL_ARG_DST, y_mem}});
     s.wait();
   });
@@ -144,7 +143,7 @@ ffi::Error ConvInputGrad(ffi::Buffer<ffi::F32, 4> dy, ffi::Buffer<ffi::F32, 4> w
     dnnl::stream s(eng);
     memory dy_mem(p.bwd_data_pd.diff_dst_desc(), eng, dy.untyped_data());
     memory dx_mem(p.bwd_data_pd.diff_src_desc(), eng, dx->untyped_data());
-    memory w_mem = kernel_as(p.bwd_data_pd.weights_desc(), p.w_user, w.untyped_data(), s, false);
+    memory w_mem = kernel_as(p.bwd_data_pd.weights_desc(), p.w_user, w.untyped_data(), s);
     p.bwd_data.execute(
         s, {{DNNL_ARG_DIFF_DST, dy_mem}, {DNNL_ARG_WEIGHTS, w_mem}, {DNNL_ARG_DIFF_SRC, dx_mem}});
     s.wait();
@@ -160,14 +159,13 @@ ffi::Error ConvWeightGrad(ffi::Buffer<ffi::F32, 4> x, ffi::Buffer<ffi::F32, 4> d
     dnnl::stream s(eng);
     memory x_mem(p.bwd_weights_pd.src_desc(), eng, x.untyped_data());
     memory dy_mem(p.bwd_weights_pd.diff_dst_desc(), eng, dy.untyped_data());
-    memory dw_mem =
-        kernel_as(p.bwd_weights_pd.diff_weights_desc(), p.w_user, dw->untyped_data(), s, true);
+    // Written in oneDNN's layout, then reordered into XLA's buffer (unless they agree).
+    memory user(p.w_user, eng, dw->untyped_data());
+    const memory::desc& want = p.bwd_weights_pd.diff_weights_desc();
+    memory dw_mem = want == p.w_user ? user : memory(want, eng);
     p.bwd_weights.execute(
         s, {{DNNL_ARG_SRC, x_mem}, {DNNL_ARG_DIFF_DST, dy_mem}, {DNNL_ARG_DIFF_WEIGHTS, dw_mem}});
-    if (dw_mem.get_desc() != p.w_user) {
-      memory user(p.w_user, eng, dw->untyped_data());
-      dnnl::reorder(dw_mem, user).execute(s, dw_mem, user);
-    }
+    if (want != p.w_user) dnnl::reorder(dw_mem, user).execute(s, dw_mem, user);
     s.wait();
   });
 }
