@@ -48,11 +48,13 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-__all__ = ["OneDNNUnavailable", "available", "build", "conv", "conv_transpose", "require", "same_transpose_pad", "status",
-           "unavailable_reason"]
+__all__ = ["TARGETS", "OneDNNUnavailable", "available", "build", "conv", "conv_transpose", "require",
+           "same_transpose_pad", "status", "unavailable_reason"]
 
 SOURCE = Path(__file__).with_name("onednn_conv.cc")
-_TARGETS = {"fwd": "SdjaxConvForward", "dx": "SdjaxConvInputGrad", "dw": "SdjaxConvWeightGrad"}
+#: The FFI targets of the three kernels (forward, input gradient, weight gradient), as the
+#: compiled HLO names them.
+TARGETS = {"fwd": "SdjaxConvForward", "dx": "SdjaxConvInputGrad", "dw": "SdjaxConvWeightGrad"}
 _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-w")
 #: What to install for the extension (the README and the error messages say it).
 INSTALL_HINT = "pip install 'sdjax[onednn]' (Intel's onednn-cpu-gomp wheels) and a C++ compiler"
@@ -132,13 +134,19 @@ def build(*, force: bool = False) -> Path:
 
 
 @functools.cache
-def _load() -> ctypes.CDLL:
-    path = build()
+def _load() -> ctypes.CDLL | OneDNNUnavailable:
+    """The loaded extension, or why it could not be had. The failure is kept too: every
+    layer asks (``resolve_impl("auto")``), and a failing build must not rerun the compiler
+    for each of them."""
     try:
-        so = ctypes.CDLL(str(path))
-    except OSError as e:
-        raise OneDNNUnavailable(f"loading {path} failed: {e}") from e
-    for name in _TARGETS.values():
+        path = build()
+        try:
+            so = ctypes.CDLL(str(path))
+        except OSError as e:
+            raise OneDNNUnavailable(f"loading {path} failed: {e}") from e
+    except OneDNNUnavailable as e:
+        return e
+    for name in TARGETS.values():
         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(so, name)), platform="cpu")
     so.sdjax_onednn_version.restype = ctypes.c_char_p
     return so
@@ -146,11 +154,8 @@ def _load() -> ctypes.CDLL:
 
 def unavailable_reason() -> str | None:
     """Why the extension cannot run here (``None``: it can; built and loaded on first call)."""
-    try:
-        _load()
-    except OneDNNUnavailable as e:
-        return str(e)
-    return None
+    got = _load()
+    return str(got) if isinstance(got, OneDNNUnavailable) else None
 
 
 def available() -> bool:
@@ -174,7 +179,7 @@ def require() -> None:
 # --- the operations ---------------------------------------------------------------------
 
 def _call(which: str, out_shape, a, b, strides, pads):
-    return jax.ffi.ffi_call(_TARGETS[which], jax.ShapeDtypeStruct(tuple(out_shape), jnp.float32),
+    return jax.ffi.ffi_call(TARGETS[which], jax.ShapeDtypeStruct(tuple(out_shape), jnp.float32),
                             vmap_method="sequential")(
         a, b, sh=strides[0], sw=strides[1], pt=pads[0], pl=pads[1])
 
