@@ -35,6 +35,7 @@ import numpy as np
 
 from sdjax.config import load_config
 from sdjax.data.pipeline import SyntheticSource
+from sdjax.models import onednn
 from sdjax.models.layers import describe_impl, resolve_impl
 from sdjax.train import create, make_train_step, shard
 
@@ -66,9 +67,8 @@ def _median_time(fn, runs: int) -> float:
 def onednn_kernels(hlo: str) -> dict:
     """How many oneDNN calls of each kind a compiled module makes (sdjax.models.onednn's
     FFI targets, by name in its HLO): which kernels really ran."""
-    kinds = {"SdjaxConvForward": "forward", "SdjaxConvInputGrad": "input gradient",
-             "SdjaxConvWeightGrad": "weight gradient"}
-    found = {k: hlo.count(f'custom_call_target="{t}"') for t, k in kinds.items()}
+    kinds = {"fwd": "forward", "dx": "input gradient", "dw": "weight gradient"}
+    found = {kinds[k]: hlo.count(f'custom_call_target="{t}"') for k, t in onednn.TARGETS.items()}
     return {k: n for k, n in found.items() if n}
 
 
