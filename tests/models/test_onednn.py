@@ -187,7 +187,12 @@ def test_a_failed_build_reports_the_compiler_output(fresh_extension, tmp_path):
     with pytest.raises(onednn.OneDNNUnavailable, match="building onednn_conv.cc failed"):
         onednn.build()
     fresh_extension.setenv("CXX", "/nonexistent/g++")
+    runs = []
+    real_run = onednn.subprocess.run
+    fresh_extension.setattr(onednn.subprocess, "run", lambda *a, **k: runs.append(a) or real_run(*a, **k))
     assert "building onednn_conv.cc failed" in onednn.unavailable_reason()
+    # Kept: the layers that ask next (resolve_impl("auto") for each) do not rebuild.
+    assert L.resolve_impl("auto") == "fast" and not onednn.available() and len(runs) == 1
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     fresh_extension.setenv("SDJAX_CACHE_DIR", str(blocker / "sub"))
