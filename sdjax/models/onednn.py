@@ -16,11 +16,10 @@ OpenCL runtime) and ``onednn-devel-cpu-gomp`` (its headers) into the environment
 ``lib/`` and ``include/``. ``SDJAX_ONEDNN_ROOT`` points at another installation (a folder
 with ``include/oneapi/dnnl/dnnl.hpp`` and ``lib/libdnnl.so``; oneDNN 3.x).
 
-**Building.** The handlers are compiled on first use with the C++ compiler (``$CXX``, else
-``g++`` or ``c++``) against those headers and jaxlib's FFI headers
-(``jax.ffi.include_dir()``), into ``$SDJAX_CACHE_DIR`` (default ``~/.cache/sdjax``) under a
-name that hashes the source, the flags and the versions, so a jaxlib or oneDNN upgrade
-rebuilds; about 5 s, once. Compiling at install time instead would put jaxlib and the
+**Building.** The handlers are compiled on first use (``sdjax._native``: the C++ compiler
+``$CXX``, else ``g++`` or ``c++``) against those headers and jaxlib's FFI headers, into
+``$SDJAX_CACHE_DIR`` (default ``~/.cache/sdjax``) under a name that hashes the source, the
+flags and the versions, so a jaxlib or oneDNN upgrade rebuilds; about 5 s, once. Compiling at install time instead would put jaxlib and the
 oneDNN headers into every install's build environment, the plain one included; this way
 installing without the extra, or without a compiler, is unchanged (pure XLA).
 
@@ -37,16 +36,14 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
 import os
-import shutil
-import subprocess
 import sysconfig
-import tempfile
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+
+from sdjax import _native
 
 __all__ = ["TARGETS", "OneDNNUnavailable", "available", "build", "conv", "conv_transpose", "require",
            "same_transpose_pad", "status", "unavailable_reason"]
@@ -55,7 +52,6 @@ SOURCE = Path(__file__).with_name("onednn_conv.cc")
 #: The FFI targets of the three kernels (forward, input gradient, weight gradient), as the
 #: compiled HLO names them.
 TARGETS = {"fwd": "SdjaxConvForward", "dx": "SdjaxConvInputGrad", "dw": "SdjaxConvWeightGrad"}
-_FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-w")
 #: What to install for the extension (the README and the error messages say it).
 INSTALL_HINT = "pip install 'sdjax[onednn]' (Intel's onednn-cpu-gomp wheels) and a C++ compiler"
 
@@ -71,17 +67,8 @@ def _root() -> Path:
     return Path(env) if env else Path(sysconfig.get_paths()["data"])
 
 
-def _cache_dir() -> Path:
-    env = os.environ.get("SDJAX_CACHE_DIR")
-    return Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "sdjax"
-
-
-def _compiler() -> str | None:
-    return os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
-
-
-def _locate() -> tuple[Path, Path, str]:
-    """(include dir, lib dir, compiler), or ``OneDNNUnavailable`` naming what is missing."""
+def _locate() -> tuple[Path, Path]:
+    """(include dir, lib dir), or ``OneDNNUnavailable`` naming what is missing."""
     root = _root()
     inc, lib = root / "include", root / "lib"
     where = f"SDJAX_ONEDNN_ROOT={root}" if os.environ.get("SDJAX_ONEDNN_ROOT") else f"this environment ({root})"
@@ -89,48 +76,18 @@ def _locate() -> tuple[Path, Path, str]:
         raise OneDNNUnavailable(f"no oneDNN headers (include/oneapi/dnnl/dnnl.hpp) in {where}; {INSTALL_HINT}")
     if not (lib / "libdnnl.so").exists():
         raise OneDNNUnavailable(f"no oneDNN library (lib/libdnnl.so) in {where}; {INSTALL_HINT}")
-    cxx = _compiler()
-    if cxx is None:
-        raise OneDNNUnavailable(f"no C++ compiler (set CXX, or install g++) to build {SOURCE.name}; {INSTALL_HINT}")
-    return inc, lib, cxx
+    return inc, lib
 
 
 def build(*, force: bool = False) -> Path:
     """Compiles the FFI handlers (once per source, flags and versions) and returns the
     shared library's path; ``OneDNNUnavailable`` with the compiler's output if it fails."""
-    inc, lib, cxx = _locate()
-    ffi_inc = Path(jax.ffi.include_dir())
-    version = (inc / "oneapi" / "dnnl" / "dnnl_version.h").read_bytes()
-    tag = hashlib.sha256(b"\0".join([SOURCE.read_bytes(), " ".join(_FLAGS).encode(), cxx.encode(),
-                                     str(inc).encode(), str(lib).encode(), version,
-                                     jax.lib.__version__.encode()])).hexdigest()[:16]
-    out = _cache_dir() / f"sdjax_onednn_{tag}.so"
-    if out.exists() and not force:
-        return out
-    # Several processes may build at once (multi-process training): each writes its own
-    # file and renames it into place.
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
-    except OSError as e:
-        raise OneDNNUnavailable(f"cannot write the build folder {out.parent} ({e}); set SDJAX_CACHE_DIR") from e
-    os.close(fd)
+    inc, lib = _locate()
     # RPATH (not RUNPATH) so that libdnnl's own dependencies resolve from the same folder.
-    cmd = [cxx, *_FLAGS, f"-I{ffi_inc}", f"-I{inc}", str(SOURCE), f"-L{lib}", "-ldnnl",
-           f"-Wl,--disable-new-dtags,-rpath,{lib}", "-o", tmp]
-    try:
-        try:
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-        except (OSError, subprocess.TimeoutExpired) as e:
-            raise OneDNNUnavailable(f"building {SOURCE.name} failed ({' '.join(cmd)}): {e}") from e
-        if done.returncode != 0:
-            tail = "\n".join((done.stderr or done.stdout).strip().splitlines()[-15:])
-            raise OneDNNUnavailable(f"building {SOURCE.name} failed ({' '.join(cmd)}):\n{tail}")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return _native.compile_shared(SOURCE, name="sdjax_onednn", args=[f"-I{inc}"], force=force,
+                                  link=[f"-L{lib}", "-ldnnl", f"-Wl,--disable-new-dtags,-rpath,{lib}"],
+                                  tag=[(inc / "oneapi" / "dnnl" / "dnnl_version.h").read_bytes()],
+                                  error=OneDNNUnavailable, hint=INSTALL_HINT)
 
 
 @functools.cache

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from jax import lax
 from jax.test_util import check_grads
 
-from sdjax import cli
+from sdjax import _native, cli
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
 from sdjax.models import onednn
@@ -188,8 +188,8 @@ def test_a_failed_build_reports_the_compiler_output(fresh_extension, tmp_path):
         onednn.build()
     fresh_extension.setenv("CXX", "/nonexistent/g++")
     runs = []
-    real_run = onednn.subprocess.run
-    fresh_extension.setattr(onednn.subprocess, "run", lambda *a, **k: runs.append(a) or real_run(*a, **k))
+    real_run = _native.subprocess.run
+    fresh_extension.setattr(_native.subprocess, "run", lambda *a, **k: runs.append(a) or real_run(*a, **k))
     assert "building onednn_conv.cc failed" in onednn.unavailable_reason()
     # Kept: the layers that ask next (resolve_impl("auto") for each) do not rebuild.
     assert L.resolve_impl("auto") == "fast" and not onednn.available() and len(runs) == 1
