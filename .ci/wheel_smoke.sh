@@ -21,6 +21,9 @@ assert n == 697, f"read_split('eigen', 'test'): {n} lines, expected 697"
 assert {"synthetic_small", "kitti_eigen", "kitti_odom"} <= set(available_configs()), available_configs()
 from importlib import resources
 assert resources.files("sdjax.models").joinpath("onednn_conv.cc").is_file(), "the oneDNN extension's source is not in the wheel"
+assert resources.files("sdjax.losses").joinpath("label_distance.cc").is_file(), "the L_ss kernel's source is not in the wheel"
+from sdjax.losses import native
+assert native.available(), f"the L_ss kernel does not build from the wheel: {native.unavailable_reason()}"
 print(f"wheel: {sdjax.__file__}; eigen test split {n} lines; configs {available_configs()}")
 PY
 "$work/venv/bin/sdjax" --help > /dev/null

@@ -35,6 +35,7 @@ import numpy as np
 
 from sdjax.config import load_config
 from sdjax.data.pipeline import SyntheticSource
+from sdjax.losses import native
 from sdjax.models import onednn
 from sdjax.models.layers import describe_impl, resolve_impl
 from sdjax.train import create, make_train_step, shard
@@ -140,7 +141,7 @@ def main() -> None:
     calls = ", ".join(f"{n} {k}" for k, n in rows[0]["onednn_calls"].items()) or "none"
     print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s; "
           f"convolutions: {describe_impl(cfg.depth.conv_impl)} (conv_impl={cfg.depth.conv_impl!r}); "
-          f"oneDNN kernels in the compiled step: {calls}\n")
+          f"oneDNN kernels in the compiled step: {calls}; L_ss distance: {native.status(cfg.loss.ss_impl)}\n")
     print("| batch | compile (s) | step (s) | snippets/s | GFLOP/step | GFLOP/s | of peak | depth infer (ms) | "
           "pose infer (ms) | peak memory (MB) |")
     print("|---|---|---|---|---|---|---|---|---|---|")

@@ -3,6 +3,7 @@ hand-written VJP against autodiff of the same formula.
 
     python experiments/bench_loss.py                       # 128 x 416, batch 4
     python experiments/bench_loss.py --height 256 --width 832 --json runs/bench_loss.json
+    python experiments/bench_loss.py --ss-impl xla         # L_ss's distance without the C++ kernel
 
 The objective (all terms, then each term alone) runs on a batch of synthetic snippets with
 fixed depths and poses, jitted and vmapped as in the train step; timed are the forward
@@ -25,12 +26,13 @@ import numpy as np
 
 from bench_layers import _median_ms  # the same timer (this folder; run as a script)
 from sdjax import losses
+from sdjax.losses import native
 from sdjax.data.pipeline import SyntheticSource
 from sdjax.losses import photometric
 from sdjax.losses.objective import TERMS, ObjectiveConfig
 
 
-def objective_rows(height: int, width: int, batch: int, runs: int) -> list[dict]:
+def objective_rows(height: int, width: int, batch: int, runs: int, ss_impl: str = "auto") -> list[dict]:
     source = SyntheticSource(seed=0, drives=1, frames=batch + 2, height=height, width=width, semantic_noise=0.5,
                              flip=False, jitter=False)
     b = source.batch(0, batch)
@@ -39,17 +41,20 @@ def objective_rows(height: int, width: int, batch: int, runs: int) -> list[dict]
     T = jnp.broadcast_to(jnp.eye(4, dtype=jnp.float32), (batch, 2, 4, 4)).at[..., 2, 3].set(0.5)
     rows = []
     for terms in [TERMS] + [(t,) for t in TERMS]:
-        objective = functools.partial(losses.objective, config=ObjectiveConfig(terms=terms))
+        objective = functools.partial(losses.objective, config=ObjectiveConfig(terms=terms, ss_impl=ss_impl))
 
-        def loss(depths, T, objective=objective):
+        def loss(depths, T, images, semantics, K, objective=objective):
             keys = jax.random.split(jax.random.key(0), batch)
             total, _, _ = jax.vmap(lambda im, d, T_, s, K, k: objective(im, d, T_, s, K, key=k))(
-                b["images"], depths, T, b["semantics"], b["K"], keys)
+                images, depths, T, semantics, K, keys)
             return jnp.mean(total)
 
+        # The snippet is an argument, as in the train step: closed over, XLA would fold
+        # everything that depends on the labels alone (the smoothed maps) into constants.
+        args = (depths, T, jnp.asarray(b["images"]), jnp.asarray(b["semantics"]), jnp.asarray(b["K"]))
         rows.append({"terms": "all" if terms == TERMS else terms[0],
-                     "forward_ms": _median_ms(jax.jit(loss), depths, T, runs=runs),
-                     "forward_backward_ms": _median_ms(jax.jit(jax.grad(loss, argnums=(0, 1))), depths, T, runs=runs)})
+                     "forward_ms": _median_ms(jax.jit(loss), *args, runs=runs),
+                     "forward_backward_ms": _median_ms(jax.jit(jax.grad(loss, argnums=(0, 1))), *args, runs=runs)})
     return rows
 
 
@@ -72,14 +77,17 @@ def main() -> None:
     p.add_argument("--width", type=int, default=416)
     p.add_argument("--batch", type=int, default=4)
     p.add_argument("--runs", type=int, default=5, help="timed runs per row (default: 5)")
+    p.add_argument("--ss-impl", choices=native.IMPLS, default="auto",
+                   help="L_ss's smoothed distance: auto (default), native (the C++ kernel) or xla")
     p.add_argument("--json", help="write the results here")
     args = p.parse_args()
     if min(args.height, args.width) < 16 or args.batch < 1 or args.runs < 1:
         p.error(f"need height, width >= 16 and batch, runs >= 1; got {args.height}x{args.width}, "
                 f"batch {args.batch}, runs {args.runs}")
-    obj = objective_rows(args.height, args.width, args.batch, args.runs)
+    obj = objective_rows(args.height, args.width, args.batch, args.runs, args.ss_impl)
     ssim = ssim_rows(args.height, args.width, args.batch, args.runs)
-    print(f"objective at {args.height}x{args.width}, batch {args.batch}, on {jax.devices()[0].device_kind}:\n")
+    print(f"objective at {args.height}x{args.width}, batch {args.batch}, on {jax.devices()[0].device_kind}; "
+          f"L_ss distance: {native.status(args.ss_impl)}:\n")
     print("| terms | forward (ms) | forward + backward (ms) |\n|---|---|---|")
     for r in obj:
         print(f"| {r['terms']} | {r['forward_ms']:.0f} | {r['forward_backward_ms']:.0f} |")

@@ -12,14 +12,14 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "sdjax"
 
-GROUND = {"_checks", "errors", "semantics", "visual"}
+GROUND = {"_checks", "_native", "errors", "semantics", "visual"}
 #: What each top-level part of sdjax may import (besides itself): the floors of docs/architecture.md.
 ALLOWED = {
-    "_checks": set(), "errors": set(), "semantics": set(), "visual": set(),
+    "_checks": set(), "_native": set(), "errors": set(), "semantics": set(), "visual": set(),
     "geometry": {"_checks"},
     "sampling": {"_checks"},
-    "losses": {"_checks", "geometry", "sampling", "semantics"},
-    "models": {"_checks", "errors", "geometry", "semantics"},
+    "losses": {"_checks", "_native", "geometry", "sampling", "semantics"},
+    "models": {"_checks", "_native", "errors", "geometry", "semantics"},
     "data": GROUND | {"geometry"},
     "evaluation": GROUND | {"geometry"},
     "config": {"losses", "models"},

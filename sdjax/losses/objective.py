@@ -26,6 +26,7 @@ from sdjax import geometry as G
 from sdjax import sampling
 from sdjax._checks import Contract
 from sdjax import semantics as sem
+from sdjax.losses import native
 from sdjax.losses.photometric import AUTOMASK_FILLS, image_loss, reprojection_error
 from sdjax.losses.points import POINT_ERRORS, point_loss
 from sdjax.losses.semantic import REDUCTIONS, road_loss, semantic_loss, semantic_mismatch_mask, smoothed_label_distance
@@ -81,6 +82,10 @@ class ObjectiveConfig:
     # L_ss surrogate: "smoothed" (sdjax's default, smoothed_label_distance: unbiased at
     # label boundaries) or "bilinear" (1 - bilinearly warped one-hot at the target class).
     ss_surrogate: str = "smoothed"
+    # How the smoothed L_ss distance is computed: "auto" (a C++ kernel on a one-device CPU
+    # backend where it builds, else XLA), "native" (the kernel, sdjax.losses.native: about
+    # half the time of XLA's 19-channel gathers on the CPU) or "xla" (any backend).
+    ss_impl: str = "auto"
     # L_ss leaves out samples outside the source image (True, sdjax's default) or counts
     # the border labels they take (False, the paper's text, which does not discuss them).
     ss_valid_only: bool = True
@@ -125,7 +130,8 @@ class ObjectiveConfig:
             raise ValueError(f"ObjectiveConfig.alpha: must lie in [0, 1], got {self.alpha}")
         for name, allowed in (("automask_fill", AUTOMASK_FILLS), ("automask_scope", ("img", "all")),
                               ("ss_reduce", REDUCTIONS),
-                              ("ss_surrogate", SS_SURROGATES), ("point_error", POINT_ERRORS)):
+                              ("ss_surrogate", SS_SURROGATES), ("ss_impl", native.IMPLS),
+                              ("point_error", POINT_ERRORS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ObjectiveConfig.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
         if self.automask_warmup < 0:
@@ -140,7 +146,7 @@ class ObjectiveConfig:
 
 def warp_source(depth_tgt: ArrayLike, T_src_tgt: ArrayLike, K: ArrayLike, image_src: ArrayLike, labels_src: ArrayLike,
                 *, num_classes: int | None = None, labels_tgt: ArrayLike | None = None,
-                label_distance: bool = False) -> dict[str, jax.Array]:
+                label_distance: bool = False, ss_impl: str = "auto") -> dict[str, jax.Array]:
     r"""Synthesises the target view from one source: :math:`\hat I_{t'\to t}`, :math:`\hat S_{t'\to t}`.
 
     Args:
@@ -155,6 +161,7 @@ def warp_source(depth_tgt: ArrayLike, T_src_tgt: ArrayLike, K: ArrayLike, image_
         warp, computed without it).
       label_distance: with ``labels_tgt`` (and ``num_classes``), return
         ``smoothed_label_distance`` as ``distance`` instead of ``agreement``.
+      ss_impl: ``smoothed_label_distance``'s ``impl``.
 
     Returns:
       dict with ``uv`` ``[h, w, 2]``, ``points_src`` ``[h, w, 3]``, ``valid`` (in the source
@@ -170,7 +177,7 @@ def warp_source(depth_tgt: ArrayLike, T_src_tgt: ArrayLike, K: ArrayLike, image_
         out["onehot"], _ = sampling.bilinear(onehot, uv)
     if labels_tgt is not None and label_distance:
         out["distance"] = smoothed_label_distance(labels_tgt, labels_src, uv, num_classes=num_classes or sem.NUM_CLASSES,
-                                                  dtype=image_src.dtype)
+                                                  dtype=image_src.dtype, impl=ss_impl)
     elif labels_tgt is not None:
         out["agreement"] = sampling.bilinear_label_agreement(labels_src, uv, labels_tgt, dtype=image_src.dtype)
     return out
@@ -231,7 +238,7 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
         grid = G.pixel_grid(H, W, dtype=images.dtype)
         if smoothed:
             dist = jax.vmap(lambda lab: smoothed_label_distance(S_t, lab, grid, num_classes=config.num_classes,
-                                                                dtype=images.dtype))(S_src)
+                                                                dtype=images.dtype, impl=config.ss_impl))(S_src)
         else:
             dist = 1.0 - jax.vmap(lambda lab: sampling.bilinear_label_agreement(lab, grid, S_t, dtype=images.dtype))(S_src)
         ss_identity = {"identity": dist, "labels_identity": S_src}
@@ -244,7 +251,7 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
         warp = jax.vmap(
             lambda T, im, lab: warp_source(D[TARGET], T, K, im, lab, labels_tgt=S_t if want_agreement else None,
                                            num_classes=config.num_classes if smoothed else None,
-                                           label_distance=smoothed)
+                                           label_distance=smoothed, ss_impl=config.ss_impl)
         )(T_src_tgt, I_src, S_src)
         if config.semantic_mask:
             M = semantic_mismatch_mask(S_t, warp["labels"], warp["valid"])

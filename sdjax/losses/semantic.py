@@ -17,6 +17,7 @@ from jax.typing import ArrayLike, DTypeLike
 from sdjax import sampling
 from sdjax._checks import Contract
 from sdjax import semantics as sem
+from sdjax.losses import native
 from sdjax.losses.photometric import box3
 
 __all__ = ["REDUCTIONS", "road_loss", "semantic_loss", "semantic_mismatch_mask", "smoothed_label_distance"]
@@ -54,7 +55,8 @@ def semantic_mismatch_mask(labels_tgt: ArrayLike, labels_warped: ArrayLike, vali
 
 
 def smoothed_label_distance(labels_tgt: ArrayLike, labels_src: ArrayLike, uv: ArrayLike, *,
-                            num_classes: int = sem.NUM_CLASSES, dtype: DTypeLike = jnp.float32) -> jax.Array:
+                            num_classes: int = sem.NUM_CLASSES, dtype: DTypeLike = jnp.float32,
+                            impl: str = "auto") -> jax.Array:
     r"""An unbiased differentiable label mismatch: ``0.5 |B(1_{S_t}) - bilinear(B(1_{S_{t'}}))(p_{t'})|^2``.
 
     ``1_S`` is the one-hot map and ``B`` the 3x3 box filter (reflection padding): both
@@ -76,6 +78,11 @@ def smoothed_label_distance(labels_tgt: ArrayLike, labels_src: ArrayLike, uv: Ar
       uv: ``[h, w, 2]`` source pixel coordinates of each target pixel.
       num_classes: one-hot width.
       dtype: floating dtype of the result.
+      impl: "xla" (the smoothed maps and a 19-channel bilinear sample, any backend),
+        "native" (``sdjax.losses.native``: one C++ kernel on the CPU, float32, the same
+        values and ``uv``-gradients to rounding, about 2x faster for the whole ``L_ss``),
+        or "auto" (native on a one-device CPU backend where it builds and ``dtype`` is
+        float32, else xla).
 
     Returns:
       ``[h, w]`` distance.
@@ -84,6 +91,13 @@ def smoothed_label_distance(labels_tgt: ArrayLike, labels_src: ArrayLike, uv: Ar
     labels_tgt = c.integer("labels_tgt", labels_tgt, "h w")
     labels_src = c.integer("labels_src", labels_src, "H W")
     uv = c.floating("uv", uv, "h w 2")
+    use = native.resolve(impl)
+    if use == "native" and jnp.dtype(dtype) != jnp.float32:
+        if impl == "native":
+            raise ValueError(f'smoothed_label_distance: impl="native" computes float32, asked for {jnp.dtype(dtype)}')
+        use = "xla"
+    if use == "native":
+        return native.label_distance(labels_tgt, labels_src, uv.astype(jnp.float32), num_classes=num_classes)
     classes = jnp.arange(num_classes)
     # Channels first: the box filter runs over the last two axes.
     smooth = lambda lab: box3((lab[None] == classes[:, None, None]).astype(dtype))  # noqa: E731

@@ -48,6 +48,7 @@ from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.errors import ArgumentError
 from sdjax.train.checkpoint import Checkpoints
 from sdjax.models import predict_depths
+from sdjax.losses import native
 from sdjax.models.layers import describe_impl
 from sdjax.train.state import create
 from sdjax.train.step import check_finite, make_train_step, mesh, process_rows, replicate, shard_batch
@@ -213,7 +214,8 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
     if config.map_free_changes() and _primary():
         print(f"sdjax train: {config.map_free_changes()}")
     if _primary():
-        print(f"sdjax train: convolutions: {describe_impl(config.depth.conv_impl)}")
+        print(f"sdjax train: convolutions: {describe_impl(config.depth.conv_impl)}; "
+              f"L_ss distance: {native.status(config.loss.ss_impl)}")
     with lock:
         return _train(config, workdir, show_progress=show_progress, source=source)
 
