@@ -15,8 +15,9 @@ Runs unchanged on a GPU. The header names the convolutions that ran (``conv_impl
 resolved, and for oneDNN how many of its forward / input-gradient / weight-gradient
 kernels the compiled step calls; JSON ``onednn_calls``).
 
-The CPU peak is cores x clock x FP32 FLOPs per cycle (64 for AVX-512 with two FMA units,
-override with ``--peak-gflops``); it is an upper bound no convolution code reaches.
+The CPU peak is cores x clock x FP32 FLOPs per cycle (two FMA units: 64 with AVX-512, 32
+with AVX2, from ``/proc/cpuinfo``; override with ``--peak-gflops``); it is an upper bound
+no convolution code reaches.
 """
 
 from __future__ import annotations
@@ -43,10 +44,14 @@ from sdjax.train import create, make_train_step, shard
 
 def _cpu_peak_gflops() -> float:
     try:
-        mhz = max(float(line.split(":")[1]) for line in open("/proc/cpuinfo") if line.startswith("cpu MHz"))
+        info = open("/proc/cpuinfo").read().splitlines()
+        mhz = max(float(line.split(":")[1]) for line in info if line.startswith("cpu MHz"))
     except (OSError, ValueError):
         return float("nan")
-    return (os.cpu_count() or 1) * mhz / 1e3 * 64
+    flags = next((line.split(":")[1].split() for line in info if line.startswith("flags")), [])
+    # Two FMA units of 16 (AVX-512) or 8 (AVX2) float32 lanes, 2 FLOPs each.
+    per_cycle = 64 if "avx512f" in flags else 32 if "avx2" in flags else 16
+    return (os.cpu_count() or 1) * mhz / 1e3 * per_cycle
 
 
 def _peak_memory_mb() -> float:
