@@ -12,17 +12,18 @@ unchanged (the pure-XLA paths run).
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import jax
 
-__all__ = ["cache_dir", "compile_shared", "compiler"]
+__all__ = ["cache_dir", "compile_shared", "compiler", "load"]
 
 #: Flags of every build: optimised, position-independent, quiet (jaxlib's headers warn).
 FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-w")
@@ -86,3 +87,21 @@ def compile_shared(source: Path, *, name: str, args: Sequence[str] = (), link: S
         if os.path.exists(tmp):
             os.unlink(tmp)
     return out
+
+
+def load(build: Callable[[], Path], targets: Iterable[str], *, error: type[Exception]) -> ctypes.CDLL | Exception:
+    """Builds (``build()``) and loads a library and registers its FFI handlers on the CPU
+    (each target is the name of its exported symbol); returns the library, or the
+    ``error`` that says why it could not be had (returned, not raised, so that a cache of
+    this result keeps a failure too and the compiler does not rerun)."""
+    try:
+        path = build()
+        try:
+            so = ctypes.CDLL(str(path))
+        except OSError as e:
+            raise error(f"loading {path} failed: {e}") from e
+    except error as e:
+        return e
+    for name in targets:
+        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(so, name)), platform="cpu")
+    return so

@@ -46,16 +46,8 @@ class NativeUnavailable(ValueError):
 @functools.cache
 def _load() -> ctypes.CDLL | NativeUnavailable:
     """The loaded kernel, or why it could not be had (kept: every trace asks)."""
-    try:
-        path = _native.compile_shared(SOURCE, name="sdjax_label_distance", error=NativeUnavailable)
-        try:
-            so = ctypes.CDLL(str(path))
-        except OSError as e:
-            raise NativeUnavailable(f"loading {path} failed: {e}") from e
-    except NativeUnavailable as e:
-        return e
-    jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(so.SdjaxLabelDistance), platform="cpu")
-    return so
+    build = functools.partial(_native.compile_shared, SOURCE, name="sdjax_label_distance", error=NativeUnavailable)
+    return _native.load(build, [TARGET], error=NativeUnavailable)
 
 
 def unavailable_reason() -> str | None:

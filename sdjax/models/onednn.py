@@ -95,17 +95,9 @@ def _load() -> ctypes.CDLL | OneDNNUnavailable:
     """The loaded extension, or why it could not be had. The failure is kept too: every
     layer asks (``resolve_impl("auto")``), and a failing build must not rerun the compiler
     for each of them."""
-    try:
-        path = build()
-        try:
-            so = ctypes.CDLL(str(path))
-        except OSError as e:
-            raise OneDNNUnavailable(f"loading {path} failed: {e}") from e
-    except OneDNNUnavailable as e:
-        return e
-    for name in TARGETS.values():
-        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(so, name)), platform="cpu")
-    so.sdjax_onednn_version.restype = ctypes.c_char_p
+    so = _native.load(build, TARGETS.values(), error=OneDNNUnavailable)
+    if not isinstance(so, OneDNNUnavailable):
+        so.sdjax_onednn_version.restype = ctypes.c_char_p
     return so
 
 
