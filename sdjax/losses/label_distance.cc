@@ -12,7 +12,8 @@
 // Neither smoothed map is stored: each corner's smoothed one-hot is the count of its
 // 3x3 neighbourhood's labels / 9, formed in a small per-pixel array. XLA:CPU ran the same
 // as 19-channel gathers of a box-filtered map (the filter fused into every gather) at
-// 30-60 ms per corner and scale; here it is a few ms per call.
+// 30-60 ms per corner and scale at 128x416, batch 4; this takes about 40 ms for all eight
+// maps of a scale (4 snippets x 2 sources), value and gradient, on 2 cores.
 
 #include <algorithm>
 #include <atomic>

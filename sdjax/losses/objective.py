@@ -83,8 +83,8 @@ class ObjectiveConfig:
     # label boundaries) or "bilinear" (1 - bilinearly warped one-hot at the target class).
     ss_surrogate: str = "smoothed"
     # How the smoothed L_ss distance is computed: "auto" (a C++ kernel on a one-device CPU
-    # backend where it builds, else XLA), "native" (the kernel, sdjax.losses.native: about
-    # half the time of XLA's 19-channel gathers on the CPU) or "xla" (any backend).
+    # backend where it builds, else XLA), "native" (the kernel, sdjax.losses.native: the
+    # L_ss term in about a third of XLA's time on the CPU) or "xla" (any backend).
     ss_impl: str = "auto"
     # L_ss leaves out samples outside the source image (True, sdjax's default) or counts
     # the border labels they take (False, the paper's text, which does not discuss them).

@@ -80,7 +80,8 @@ def smoothed_label_distance(labels_tgt: ArrayLike, labels_src: ArrayLike, uv: Ar
       dtype: floating dtype of the result.
       impl: "xla" (the smoothed maps and a 19-channel bilinear sample, any backend),
         "native" (``sdjax.losses.native``: one C++ kernel on the CPU, float32, the same
-        values and ``uv``-gradients to rounding, about 2x faster for the whole ``L_ss``),
+        values and ``uv``-gradients to rounding; the ``L_ss`` term in about a third of the
+        time, ``experiments/bench_loss.py``),
         or "auto" (native on a one-device CPU backend where it builds and ``dtype`` is
         float32, else xla).
 
