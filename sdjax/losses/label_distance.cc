@@ -37,8 +37,9 @@ inline int64_t reflect(int64_t i, int64_t n) {
   return i;
 }
 
-// acc += w * (the 3x3 box-filtered one-hot of `lab` at (r, c)) * 9; labels outside
-// 0..C-1 ("ignore") have an all-zero one-hot.
+// acc += 9 x (the 3x3 box-filtered one-hot of `lab` at (r, c)), i.e. the label counts of
+// its neighbourhood (the caller scales by 1/9 once); labels outside 0..C-1 ("ignore")
+// have an all-zero one-hot.
 inline void add_box(float* acc, const int32_t* lab, int64_t H, int64_t W, int64_t r, int64_t c, int64_t C) {
   for (int64_t dr = -1; dr <= 1; ++dr) {
     const int32_t* row = lab + reflect(r + dr, H) * W;
