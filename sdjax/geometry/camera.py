@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from jax.typing import ArrayLike, DTypeLike
 
 from sdjax._checks import Contract
+from sdjax.geometry.se3 import affine
 
 __all__ = ["backproject", "intrinsics", "pixel_grid", "project", "scale_intrinsics", "unproject"]
 
@@ -74,8 +75,8 @@ def backproject(depth: ArrayLike, K: ArrayLike) -> jax.Array:
 
 
 def _unproject(uv, z, K):
-    pix = jnp.concatenate([uv, jnp.ones_like(uv[..., :1])], axis=-1)
-    return (pix @ jnp.linalg.inv(K).T) * z[..., None]
+    K_inv = jnp.linalg.inv(K)
+    return affine(K_inv[:, :2], uv, offset=K_inv[:, 2], scale=z)
 
 
 def unproject(uv: ArrayLike, z: ArrayLike, K: ArrayLike) -> jax.Array:
@@ -125,8 +126,7 @@ def project(points: ArrayLike, K: ArrayLike, *, eps: float = MIN_DEPTH) -> tuple
     K = c.floating("K", K, "3 3", like=points)
     z = points[..., 2]
     z_safe = jnp.maximum(z, jnp.asarray(eps, points.dtype))
-    xy1 = jnp.concatenate([points[..., :2] / z_safe[..., None], jnp.ones_like(z)[..., None]], -1)
-    uv = xy1 @ K[:2].T
+    uv = affine(K[:2, :2], points[..., :2], scale=1.0 / z_safe) + K[:2, 2]
     return uv, z
 
 

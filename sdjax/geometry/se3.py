@@ -284,7 +284,35 @@ def transform_points(T_a_b: ArrayLike, points_b: ArrayLike) -> jax.Array:
     c = Contract("transform_points")
     T_a_b = c.floating("T_a_b", T_a_b, "4 4")
     points_b = c.floating("points_b", points_b, "... 3", like=T_a_b)
-    return points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
+    return affine(T_a_b[:3, :3], points_b, offset=T_a_b[:3, 3])
+
+
+def affine(M: jax.Array, p: jax.Array, *, offset: jax.Array | None = None,
+           scale: jax.Array | None = None) -> jax.Array:
+    """``scale[..., None] * (p @ M.T + offset)``: the ``[m, n]`` matrix ``M`` applied to the
+    ``[..., n]`` vectors ``p`` (then ``+ offset`` ``[m]``, then ``x scale`` ``[...]``), one
+    output component at a time from the input components (for the 3-vectors of whole
+    images).
+
+    Why not a matrix product and broadcasts: XLA:CPU hands a ``dot`` to a GEMM library
+    (YNNPACK), which runs a product whose contracted axis has 3 entries at well under 1
+    GFLOP/s (10-20 ms for one ``[4, 106496, 3]`` map in the train step's profile) and apart
+    from the elementwise work around it; and the gradient of a broadcast over the 3-axis is
+    a reduction over it, which goes the same way (12-25 ms each). Scalar-times-map
+    multiply-adds fuse with their neighbours, forward and backward. The same sums, to float
+    rounding.
+    """
+    m, n = M.shape
+    cols = [p[..., j] for j in range(n)]
+    out = []
+    for i in range(m):
+        row = M[i, 0] * cols[0]
+        for j in range(1, n):
+            row = row + M[i, j] * cols[j]
+        if offset is not None:
+            row = row + offset[i]
+        out.append(row if scale is None else row * scale)
+    return jnp.stack(out, axis=-1)
 
 
 def pose_vec_to_mat(pose: ArrayLike) -> jax.Array:

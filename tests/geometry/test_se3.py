@@ -135,3 +135,41 @@ def test_identity_transform_has_zero_log_and_finite_gradient():
     np.testing.assert_array_equal(G.se3_log(np.eye(4)), np.zeros(6))
     g = jax.grad(lambda T: jnp.sum(G.se3_log(T)))(np.eye(4))
     assert np.all(np.isfinite(g))
+
+
+@given(st.integers(1, 4), st.integers(1, 4), st.booleans(), st.booleans(), st.integers(0, 2**31 - 1))
+def test_affine_is_the_matrix_product_then_offset_then_scale(m, n, with_offset, with_scale, seed):
+    rng = np.random.default_rng(seed)
+    M, p = rng.normal(size=(m, n)), rng.normal(size=(2, 3, n))
+    offset = rng.normal(size=m) if with_offset else None
+    scale = rng.normal(size=(2, 3)) if with_scale else None
+    want = p @ M.T + (0.0 if offset is None else offset)
+    want = want if scale is None else want * scale[..., None]
+    got = G.se3.affine(jnp.asarray(M), jnp.asarray(p), offset=None if offset is None else jnp.asarray(offset),
+                       scale=None if scale is None else jnp.asarray(scale))
+    assert got.shape == (2, 3, m)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_affine_gradients():
+    rng = np.random.default_rng(0)
+    args = tuple(jnp.asarray(rng.normal(size=s)) for s in ((3, 3), (4, 5, 3), (3,), (4, 5)))
+    check_grads(lambda M, p, o, s: G.se3.affine(M, p, offset=o, scale=s), args, order=2, modes=("rev",))
+
+
+def test_an_image_of_points_is_mapped_without_matrix_products():
+    """Why ``affine`` exists: backproject -> transform -> project over a whole image, and
+    its gradient, lower to elementwise work: no ``dot_general`` over the pixels (XLA:CPU
+    would hand it to a GEMM library that runs a 3-long contraction slowly)."""
+    depth = jnp.full((16, 20), 5.0)
+    K = G.intrinsics(10.0, 10.0, 10.0, 8.0, dtype=depth.dtype)
+    T = G.se3_exp(jnp.array([0.1, 0.0, 0.2, 0.01, 0.02, 0.0]))
+
+    def f(depth, T, K):
+        uv, z = G.project(G.transform_points(T, G.backproject(depth, K)), K)
+        return jnp.sum(uv) + jnp.sum(z)
+
+    hlo = jax.jit(jax.grad(f, argnums=(0, 1, 2))).lower(depth, T, K).as_text()
+    pixel_dots = [line for line in hlo.splitlines() if "dot_general" in line and "16x20" in line]
+    assert "dot_general" in jax.jit(lambda p, M: p @ M.T).lower(jnp.ones((16, 20, 3)), K).as_text()  # the probe sees one
+    assert pixel_dots == []
