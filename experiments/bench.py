@@ -84,37 +84,72 @@ def onednn_kernels(hlo: str) -> dict:
     return {k: n for k, n in found.items() if n}
 
 
-def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
+def bench_config(cfg, batch: int):
+    """``cfg`` at ``batch`` on one synthetic drive (no flips or jitter), and that world."""
     cfg = dataclasses.replace(cfg, batch_size=batch, data=dataclasses.replace(
         cfg.data, source="synthetic", train_drives=1, frames_per_drive=batch + 2, flip=False, color_jitter=False))
     source = SyntheticSource(seed=0, drives=1, frames=batch + 2, height=cfg.height, width=cfg.width,
                              semantic_noise=0.5, flip=False, jitter=False)
-    model, state = create(cfg)
-    state, host = shard(state, source.batch(0, batch))
-    t0 = time.perf_counter()
-    compiled = make_train_step(model).lower(state, host).compile()
-    compile_s = time.perf_counter() - t0
-    onednn_calls = onednn_kernels(compiled.as_text())
-    cost = compiled.cost_analysis()
-    state, m = compiled(state, host)  # the first run allocates; not timed
-    jax.block_until_ready(m)
-    times, faults = [], []
-    for _ in range(steps):
-        _, host = shard(state, source.batch(0, batch))
+    return cfg, source
+
+
+class StepTimer:
+    """The train step of ``cfg`` at ``batch`` on the synthetic world, compiled and run once
+    (the first run allocates), ready to time: ``timer()`` runs one step and returns its
+    seconds; ``faults`` holds each timed step's minor page faults. Also used by
+    ``bench_vs_torch.py``, which alternates it step by step with PyTorch's."""
+
+    def __init__(self, cfg, batch: int):
+        self.cfg, self.source = bench_config(cfg, batch)
+        self.batch = batch
+        self.model, state = create(self.cfg)
+        self.state, host = shard(state, self.source.batch(0, batch))
+        t0 = time.perf_counter()
+        self.compiled = make_train_step(self.model).lower(self.state, host).compile()
+        self.compile_s = time.perf_counter() - t0
+        self.state, m = self.compiled(self.state, host)
+        jax.block_until_ready(m)
+        self.faults: list[int] = []
+
+    def __call__(self) -> float:
+        _, host = shard(self.state, self.source.batch(0, self.batch))
         f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         t0 = time.perf_counter()
-        state, m = compiled(state, host)
+        self.state, m = self.compiled(self.state, host)
         jax.block_until_ready(m)
-        times.append(time.perf_counter() - t0)
-        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
-    step_s = float(np.median(times))
+        dt = time.perf_counter() - t0
+        self.faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
+        return dt
+
+
+def depth_timer(model, params, source):
+    """A callable that runs depth inference of one image of ``source`` (the jitted
+    ``Model.jitted_depth``, compiled and run once here) and returns its seconds."""
     images = source.batch(0, 1)
-    depth_fn, pose_fn = model.jitted_depth, model.jitted_pose
     x, s = images["images"][:, 1], images["semantics"][:, 1]
-    jax.block_until_ready(depth_fn(state.params, x, s))
-    jax.block_until_ready(pose_fn(state.params, images["images"]))
-    infer = _median_time(lambda: depth_fn(state.params, x, s), infer_runs)
-    pose = _median_time(lambda: pose_fn(state.params, images["images"]), infer_runs)
+    jax.block_until_ready(model.jitted_depth(params, x, s))
+
+    def timer() -> float:
+        t0 = time.perf_counter()
+        jax.block_until_ready(model.jitted_depth(params, x, s))
+        return time.perf_counter() - t0
+    return timer
+
+
+def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
+    step = StepTimer(cfg, batch)
+    cfg, source, model, state, compiled = step.cfg, step.source, step.model, step.state, step.compiled
+    compile_s = step.compile_s
+    onednn_calls = onednn_kernels(compiled.as_text())
+    cost = compiled.cost_analysis()
+    times = [step() for _ in range(steps)]
+    faults, state = step.faults, step.state
+    step_s = float(np.median(times))
+    depth = depth_timer(model, state.params, source)
+    infer = float(np.median([depth() for _ in range(infer_runs)]))
+    images = source.batch(0, 1)
+    jax.block_until_ready(model.jitted_pose(state.params, images["images"]))
+    pose = _median_time(lambda: model.jitted_pose(state.params, images["images"]), infer_runs)
     params = sum(int(x.size) for x in jax.tree.leaves(state.params))
     peak_mb = _peak_memory_mb()
     if onednn_calls:
