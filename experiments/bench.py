@@ -95,7 +95,7 @@ def bench_config(cfg, batch: int):
 
 class StepTimer:
     """The train step of ``cfg`` at ``batch`` on the synthetic world, compiled and run once
-    (the first run allocates), ready to time: ``timer()`` runs one step and returns its
+    (the first run allocates), ready to time: calling it runs one step and returns its
     seconds; ``faults`` holds each timed step's minor page faults. Also used by
     ``bench_vs_torch.py``, which alternates it step by step with PyTorch's."""
 

@@ -292,7 +292,8 @@ def affine(M: jax.Array, p: jax.Array, *, offset: jax.Array | None = None,
     """``scale[..., None] * (p @ M.T + offset)``: the ``[m, n]`` matrix ``M`` applied to the
     ``[..., n]`` vectors ``p`` (then ``+ offset`` ``[m]``, then ``x scale`` ``[...]``), one
     output component at a time from the input components (for the 3-vectors of whole
-    images).
+    images). A kernel for this package's checked functions (``transform_points``,
+    ``camera.backproject`` / ``unproject`` / ``project``): it checks no shapes itself.
 
     Why not a matrix product and broadcasts: XLA:CPU hands a ``dot`` to a GEMM library
     (YNNPACK), which runs a product whose contracted axis has 3 entries at well under 1
