@@ -101,7 +101,6 @@ class StepTimer:
 
     def __init__(self, cfg, batch: int):
         self.cfg, self.source = bench_config(cfg, batch)
-        self.batch = batch
         self.model, state = create(self.cfg)
         self.state, host = shard(state, self.source.batch(0, batch))
         t0 = time.perf_counter()
@@ -112,7 +111,7 @@ class StepTimer:
         self.faults: list[int] = []
 
     def __call__(self) -> float:
-        _, host = shard(self.state, self.source.batch(0, self.batch))
+        _, host = shard(self.state, self.source.batch(0, self.cfg.batch_size))
         f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         t0 = time.perf_counter()
         self.state, m = self.compiled(self.state, host)
@@ -138,12 +137,11 @@ def depth_timer(model, params, source):
 
 def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
     step = StepTimer(cfg, batch)
-    cfg, source, model, state, compiled = step.cfg, step.source, step.model, step.state, step.compiled
-    compile_s = step.compile_s
-    onednn_calls = onednn_kernels(compiled.as_text())
-    cost = compiled.cost_analysis()
+    cfg, source, model = step.cfg, step.source, step.model
+    onednn_calls = onednn_kernels(step.compiled.as_text())
+    cost = step.compiled.cost_analysis()
     times = [step() for _ in range(steps)]
-    faults, state = step.faults, step.state
+    state = step.state
     step_s = float(np.median(times))
     depth = depth_timer(model, state.params, source)
     infer = float(np.median([depth() for _ in range(infer_runs)]))
@@ -161,8 +159,8 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
         cost = make_train_step(model_f).lower(*shard(state_f, source.batch(0, batch))).cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     flops = float(cost.get("flops", float("nan")))
-    return {"height": cfg.height, "width": cfg.width, "batch": batch, "params": params, "compile_s": compile_s,
-            "step_median_s": step_s, "page_faults_per_step": int(np.median(faults)),
+    return {"height": cfg.height, "width": cfg.width, "batch": batch, "params": params, "compile_s": step.compile_s,
+            "step_median_s": step_s, "page_faults_per_step": int(np.median(step.faults)),
             "snippets_per_s": batch / step_s, "gflop_per_step": flops / 1e9, "gflops": flops / 1e9 / step_s,
             "peak_fraction": flops / 1e9 / step_s / peak, "infer_median_ms": infer * 1e3, "pose_median_ms": pose * 1e3,
             "peak_memory_mb": peak_mb, "onednn_calls": onednn_calls}
