@@ -62,3 +62,6 @@ def test_main_job_writes_the_report(tmp_path):
         assert f"figures/{figure}" in text
     depth = json.loads((tmp_path / "eval_depth.json").read_text())
     assert f"{depth['abs_rel']:.3f}" in text  # the table shows the measured numbers
+    base = json.loads((tmp_path / "baselines.json").read_text())  # and the baselines' numbers are kept too
+    assert f"| constant depth (baseline) | {base['depth']['abs_rel']:.3f} |" in text
+    assert f"| Mean Odom. (baseline) | {base['pose']['ate_5_mean']:.4f}" in text

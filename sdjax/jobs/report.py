@@ -5,7 +5,8 @@ against the dense ground truth of held-out drives next to a trivial baseline (a 
 depth map, median-scaled like the model: what a network that learned nothing scores) and
 pose next to the paper's "Mean Odom." baseline (every step the mean ground-truth motion),
 and writes ``<workdir>/report.md`` with the tables, a depth figure, a trajectory figure and
-the loss curve.
+the loss curve (the numbers also as ``eval_depth.json``, ``eval_pose.json`` and
+``baselines.json``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from matplotlib.figure import Figure
 from sdjax import geometry as G
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs.evaluate import eval_depth, eval_pose, synthetic_drives
+from sdjax.jobs.evaluate import eval_depth, eval_pose, save_json, synthetic_drives
 from sdjax.train import train
 
 
@@ -76,6 +77,29 @@ def _mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
     return np.repeat(T[None], len(rel), axis=0)
 
 
+def _depth_frames(config, drives: int, frames: int) -> list[dict]:
+    return [d.frame(i) for d in synthetic_drives(config, drives=drives, frames=frames) for i in range(frames)]
+
+
+def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
+              frames: list[dict] | None = None) -> dict:
+    """The two trivial baselines of the main job's held-out drives, as ``main_job`` scores them:
+    ``{"depth": constant depth (median-scaled), "pose": the "Mean Odom." baseline}``.
+
+    They depend on the resolution, the label noise and the drive sizes, not on the seed
+    (the test drives are fixed). ``frames``: the depth drives' frames, if already rendered.
+    """
+    frames = frames or _depth_frames(config, depth_drives, depth_frames)
+    gts = [f["depth"] for f in frames]
+    constant = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none",
+                                dynamic=[f["dynamic"] for f in frames])
+    (drive,) = synthetic_drives(config, drives=1, frames=pose_frames)
+    T_gt = drive.world.T_w_c.astype(np.float64)
+    mean_odom = P.evaluate_pose(T_gt, _mean_odometry(T_gt))
+    mean_odom.pop("trajectory")
+    return {"depth": constant, "pose": mean_odom}
+
+
 def main_job(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
              show_progress: bool = True) -> Path:
     """Runs the whole job; returns the path of ``report.md``."""
@@ -86,17 +110,13 @@ def main_job(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
     figures = workdir / "figures"
     depth = eval_depth(workdir, drives=depth_drives, frames=depth_frames, figure=figures / "depth.png",
                        json_path=workdir / "eval_depth.json", show_progress=show_progress)
-    frames = [d.frame(i) for d in synthetic_drives(config, drives=depth_drives, frames=depth_frames)
-              for i in range(depth_frames)]
-    gts = [f["depth"] for f in frames]
-    constant = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none",
-                                dynamic=[f["dynamic"] for f in frames])
+    frames = _depth_frames(config, depth_drives, depth_frames)
     pose = eval_pose(workdir, frames=pose_frames, out_dir=figures, json_path=workdir / "eval_pose.json",
                      show_progress=show_progress)
-    (drive,) = synthetic_drives(config, drives=1, frames=pose_frames)
-    T_gt = drive.world.T_w_c.astype(np.float64)
-    mean_odom = P.evaluate_pose(T_gt, _mean_odometry(T_gt))
-    mean_odom.pop("trajectory")
+    base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_frames=pose_frames,
+                     frames=frames)
+    constant, mean_odom = base["depth"], base["pose"]
+    save_json(workdir / "baselines.json", base)
     curve = _loss_curve(workdir / "metrics.jsonl", figures / "loss.png")
     gain = 1 - depth["abs_rel"] / constant["abs_rel"]
     (workdir / "report.md").write_text(_render(config, last, train_s, depth, constant, pose, mean_odom, gain,

@@ -1,0 +1,99 @@
+"""The main job (``sdjax demo``) over several seeds: how far its numbers move from run to run.
+
+    python experiments/demo_seeds.py --workdir runs/demo_seeds --seeds 0 1 2
+
+Runs ``sdjax.jobs.main_job`` once per seed in ``<workdir>/seed<N>`` (the seed sets the
+initialisation and the data order; the held-out drives and the baselines are the same for
+every seed), reusing a finished run and resuming an interrupted one, then writes
+``<workdir>/seeds.md`` and ``seeds.json``: one row per seed, the mean ± std, the two
+trivial baselines, and how many seeds beat each baseline. One run's numbers alone can
+mislead: rounding alone (another CPU, another convolution kernel) sends the same seed
+along another trajectory, and at this budget the 5-frame ATE moves by a third.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sdjax.config import load_config
+from sdjax.jobs import main_job
+from sdjax.jobs.report import baselines
+
+#: Columns: (header, source file, key path, lower is better).
+COLUMNS = (
+    ("abs_rel", "depth", ("abs_rel",), True),
+    ("a1", "depth", ("a1",), False),
+    ("abs_rel, moving objects", "depth", ("dynamic", "abs_rel"), True),
+    ("ATE 5-frame (m)", "pose", ("ate_5_mean",), True),
+    ("ATE 3-frame (m)", "pose", ("ate_3_mean",), True),
+    ("trajectory ATE (m)", "pose", ("ate_rmse",), True),
+    ("t_err (%)", "pose", ("t_err",), True),
+    ("r_err (deg/100 m)", "pose", ("r_err",), True),
+)
+
+
+def _get(results: dict, path: tuple[str, ...]) -> float:
+    for key in path:
+        results = results[key]
+    return float(results)
+
+
+def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool) -> dict:
+    """One seed's main job (reused when its results are there): ``{"depth": ..., "pose": ...}``."""
+    out = workdir / f"seed{seed}"
+    files = {"depth": out / "eval_depth.json", "pose": out / "eval_pose.json"}
+    if not all(f.is_file() for f in files.values()):
+        sets = [f"seed={seed}"] + ([f"steps={steps}"] if steps else [])
+        main_job(out, load_config("synthetic_small", sets), show_progress=show_progress)
+    results = {k: json.loads(f.read_text()) for k, f in files.items()}
+    results["pose"] = next(iter(results["pose"]["sequences"].values()))
+    return results
+
+
+def table(rows: dict[int, dict], base: dict) -> tuple[str, dict]:
+    """The markdown table and its numbers."""
+    head = "| seed | " + " | ".join(c[0] for c in COLUMNS) + " |"
+    lines = [head, "|" + "---|" * (len(COLUMNS) + 1)]
+    values = {c[0]: [_get(r[c[1]], c[2]) for r in rows.values()] for c in COLUMNS}
+    for i, seed in enumerate(rows):
+        lines.append(f"| {seed} | " + " | ".join(f"{values[c[0]][i]:.4g}" for c in COLUMNS) + " |")
+    lines.append("| mean ± std | " + " | ".join(
+        f"{np.mean(values[c[0]]):.4g} ± {np.std(values[c[0]], ddof=1) if len(rows) > 1 else 0:.2g}"
+        for c in COLUMNS) + " |")
+    baseline = {c[0]: _get(base[c[1]], c[2]) for c in COLUMNS}
+    lines.append("| baseline (constant depth / Mean Odom.) | " + " | ".join(
+        f"{baseline[c[0]]:.4g}" for c in COLUMNS) + " |")
+    beats = {c[0]: sum((v < baseline[c[0]]) if c[3] else (v > baseline[c[0]]) for v in values[c[0]])
+             for c in COLUMNS}
+    lines.append("| seeds better than the baseline | " + " | ".join(
+        f"{beats[c[0]]}/{len(rows)}" for c in COLUMNS) + " |")
+    return "\n".join(lines), {"values": values, "baseline": baseline, "beats": beats, "seeds": list(rows)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--workdir", type=Path, default=Path("runs/demo_seeds"), help="output folder (default: runs/demo_seeds)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
+    ap.add_argument("--steps", type=int, default=None, help="training steps (default: the config's, 1200)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    args = ap.parse_args(argv)
+    if any(s < 0 for s in args.seeds) or len(set(args.seeds)) != len(args.seeds):
+        ap.error(f"--seeds: expected distinct integers >= 0, got {args.seeds}")
+    if args.steps is not None and args.steps < 1:
+        ap.error(f"--steps: expected an integer >= 1, got {args.steps}")
+    rows = {s: run_seed(args.workdir, s, steps=args.steps, show_progress=not args.no_progress) for s in args.seeds}
+    md, numbers = table(rows, baselines(load_config("synthetic_small")))
+    args.workdir.mkdir(parents=True, exist_ok=True)
+    (args.workdir / "seeds.md").write_text(md + "\n")
+    (args.workdir / "seeds.json").write_text(json.dumps(numbers, indent=2))
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,61 @@
+"""experiments/demo_seeds.py: the per-seed table of the main job, its statistics and its
+baseline counts, on finished runs (no training here: the main job itself is tested in
+tests/test_cli.py)."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "demo_seeds.py"
+
+
+@pytest.fixture(scope="module")
+def demo_seeds():
+    spec = importlib.util.spec_from_file_location("demo_seeds", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _finished_run(folder: Path, abs_rel: float, ate_5: float) -> None:
+    folder.mkdir(parents=True)
+    depth = {"abs_rel": abs_rel, "a1": 1 - abs_rel, "dynamic": {"abs_rel": 2 * abs_rel}}
+    seq = {"ate_5_mean": ate_5, "ate_3_mean": ate_5 / 2, "ate_rmse": 10 * ate_5, "t_err": 100 * ate_5,
+           "r_err": 50 * ate_5}
+    (folder / "eval_depth.json").write_text(json.dumps(depth))
+    (folder / "eval_pose.json").write_text(json.dumps({"sequences": {"synthetic_1": seq}}))
+
+
+def test_reuses_finished_runs_and_counts_the_seeds_that_beat_each_baseline(demo_seeds, tmp_path):
+    for seed, (abs_rel, ate_5) in {0: (0.2, 0.02), 3: (0.3, 0.04)}.items():
+        _finished_run(tmp_path / f"seed{seed}", abs_rel, ate_5)
+    # Finished: read, not trained (training a 1200-step model here would take minutes).
+    rows = {s: demo_seeds.run_seed(tmp_path, s, steps=None, show_progress=False) for s in (0, 3)}
+    assert rows[3]["pose"]["ate_5_mean"] == 0.04
+    base = {"depth": {"abs_rel": 0.25, "a1": 0.5, "dynamic": {"abs_rel": 0.45}},
+            "pose": {"ate_5_mean": 0.03, "ate_3_mean": 0.001, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}}
+    md, numbers = demo_seeds.table(rows, base)
+    assert numbers["values"]["abs_rel"] == [0.2, 0.3]
+    mean, std = np.mean([0.02, 0.04]), np.std([0.02, 0.04], ddof=1)
+    assert f"| mean ± std | 0.25 ± {np.std([0.2, 0.3], ddof=1):.2g} |" in md
+    assert f"{mean:.4g} ± {std:.2g}" in md
+    # abs_rel: 0.2 beats 0.25, 0.3 does not; a1 (higher is better): 0.8 and 0.7 beat 0.5;
+    # moving objects 0.4 < 0.45 < 0.6; the 5-frame ATE 0.02 < 0.03 < 0.04; the rest never.
+    assert numbers["beats"] == {"abs_rel": 1, "a1": 2, "abs_rel, moving objects": 1, "ATE 5-frame (m)": 1,
+                                "ATE 3-frame (m)": 0, "trajectory ATE (m)": 2, "t_err (%)": 0,
+                                "r_err (deg/100 m)": 0}
+    assert md.splitlines()[-1] == "| seeds better than the baseline | 1/2 | 2/2 | 1/2 | 1/2 | 0/2 | 2/2 | 0/2 | 0/2 |"
+
+
+@pytest.mark.parametrize("argv, needle", [(["--seeds", "1", "1"], "--seeds: expected distinct integers >= 0"),
+                                          (["--seeds", "-1"], "--seeds: expected distinct integers >= 0"),
+                                          (["--steps", "0"], "--steps: expected an integer >= 1, got 0")])
+def test_bad_arguments_are_refused_before_any_run(demo_seeds, tmp_path, capsys, argv, needle):
+    with pytest.raises(SystemExit) as e:
+        demo_seeds.main(["--workdir", str(tmp_path / "w"), *argv])
+    assert e.value.code == 2
+    assert needle in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()
