@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from sdjax.config import load_config
-from sdjax.jobs import main_job
+from sdjax import jobs
 from sdjax.jobs.report import baselines
 
 #: Columns: (header, source file, key path, lower is better).
@@ -42,15 +42,31 @@ def _get(results: dict, path: tuple[str, ...]) -> float:
     return float(results)
 
 
+def _load(files: dict[str, Path]) -> dict | None:
+    """A finished run's results, or None where a file is missing or unreadable."""
+    try:
+        results = {k: json.loads(f.read_text()) for k, f in files.items()}
+        results["pose"] = next(iter(results["pose"]["sequences"].values()))
+        for _, source, path, _ in COLUMNS:  # every column is there
+            _get(results[source], path)
+        return results
+    except (OSError, ValueError, KeyError, TypeError, StopIteration):
+        return None
+
+
 def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool) -> dict:
-    """One seed's main job (reused when its results are there): ``{"depth": ..., "pose": ...}``."""
+    """One seed's main job: ``{"depth": ..., "pose": ...}``, read from its folder when it
+    finished there; otherwise (no results, or a damaged results file) the job runs, which
+    resumes from the folder's latest checkpoint and rewrites the results."""
     out = workdir / f"seed{seed}"
     files = {"depth": out / "eval_depth.json", "pose": out / "eval_pose.json"}
-    if not all(f.is_file() for f in files.values()):
+    results = _load(files)
+    if results is None:
         sets = [f"seed={seed}"] + ([f"steps={steps}"] if steps else [])
-        main_job(out, load_config("synthetic_small", sets), show_progress=show_progress)
-    results = {k: json.loads(f.read_text()) for k, f in files.items()}
-    results["pose"] = next(iter(results["pose"]["sequences"].values()))
+        jobs.main_job(out, load_config("synthetic_small", sets), show_progress=show_progress)
+        results = _load(files)
+        if results is None:
+            raise RuntimeError(f"demo_seeds: the main job of seed {seed} left no readable results in {out}")
     return results
 
 

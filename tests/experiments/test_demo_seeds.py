@@ -59,3 +59,20 @@ def test_bad_arguments_are_refused_before_any_run(demo_seeds, tmp_path, capsys, 
     assert e.value.code == 2
     assert needle in capsys.readouterr().err
     assert not (tmp_path / "w").exists()
+
+
+def test_a_damaged_results_file_reruns_that_seed_only(demo_seeds, tmp_path, monkeypatch):
+    _finished_run(tmp_path / "seed0", 0.2, 0.02)
+    _finished_run(tmp_path / "seed1", 0.3, 0.03)
+    (tmp_path / "seed1" / "eval_pose.json").write_text('{"sequences": {')  # cut off mid-write
+    calls = []
+
+    def fake_main_job(workdir, config, **kwargs):  # what the real job leaves: fresh results files
+        calls.append((Path(workdir).name, config.seed))
+        (Path(workdir) / "eval_pose.json").write_text(json.dumps({"sequences": {"synthetic_1": {
+            "ate_5_mean": 0.05, "ate_3_mean": 0.02, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}}}))
+
+    monkeypatch.setattr(demo_seeds.jobs, "main_job", fake_main_job)
+    rows = {s: demo_seeds.run_seed(tmp_path, s, steps=None, show_progress=False) for s in (0, 1)}
+    assert calls == [("seed1", 1)]
+    assert rows[1]["pose"]["ate_5_mean"] == 0.05 and rows[0]["pose"]["ate_5_mean"] == 0.02
