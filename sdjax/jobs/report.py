@@ -77,19 +77,15 @@ def _mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
     return np.repeat(T[None], len(rel), axis=0)
 
 
-def _depth_frames(config, drives: int, frames: int) -> list[dict]:
-    return [d.frame(i) for d in synthetic_drives(config, drives=drives, frames=frames) for i in range(frames)]
-
-
-def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
-              frames: list[dict] | None = None) -> dict:
+def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150) -> dict:
     """The two trivial baselines of the main job's held-out drives, as ``main_job`` scores them:
     ``{"depth": constant depth (median-scaled), "pose": the "Mean Odom." baseline}``.
 
     They depend on the resolution, the label noise and the drive sizes, not on the seed
-    (the test drives are fixed). ``frames``: the depth drives' frames, if already rendered.
+    (the test drives are fixed).
     """
-    frames = frames or _depth_frames(config, depth_drives, depth_frames)
+    frames = [d.frame(i) for d in synthetic_drives(config, drives=depth_drives, frames=depth_frames)
+              for i in range(depth_frames)]
     gts = [f["depth"] for f in frames]
     constant = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none",
                                 dynamic=[f["dynamic"] for f in frames])
@@ -110,11 +106,9 @@ def main_job(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
     figures = workdir / "figures"
     depth = eval_depth(workdir, drives=depth_drives, frames=depth_frames, figure=figures / "depth.png",
                        json_path=workdir / "eval_depth.json", show_progress=show_progress)
-    frames = _depth_frames(config, depth_drives, depth_frames)
     pose = eval_pose(workdir, frames=pose_frames, out_dir=figures, json_path=workdir / "eval_pose.json",
                      show_progress=show_progress)
-    base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_frames=pose_frames,
-                     frames=frames)
+    base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_frames=pose_frames)
     constant, mean_odom = base["depth"], base["pose"]
     save_json(workdir / "baselines.json", base)
     curve = _loss_curve(workdir / "metrics.jsonl", figures / "loss.png")
