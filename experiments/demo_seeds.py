@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sdjax.config import load_config
 from sdjax import jobs
+from sdjax.config import load_config
 from sdjax.jobs.report import baselines
 
 #: Columns: (header, source file, key path, lower is better).
@@ -72,21 +72,21 @@ def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool
 
 def table(rows: dict[int, dict], base: dict) -> tuple[str, dict]:
     """The markdown table and its numbers."""
-    head = "| seed | " + " | ".join(c[0] for c in COLUMNS) + " |"
-    lines = [head, "|" + "---|" * (len(COLUMNS) + 1)]
-    values = {c[0]: [_get(r[c[1]], c[2]) for r in rows.values()] for c in COLUMNS}
-    for i, seed in enumerate(rows):
-        lines.append(f"| {seed} | " + " | ".join(f"{values[c[0]][i]:.4g}" for c in COLUMNS) + " |")
-    lines.append("| mean ± std | " + " | ".join(
-        f"{np.mean(values[c[0]]):.4g} ± {np.std(values[c[0]], ddof=1) if len(rows) > 1 else 0:.2g}"
-        for c in COLUMNS) + " |")
-    baseline = {c[0]: _get(base[c[1]], c[2]) for c in COLUMNS}
-    lines.append("| baseline (constant depth / Mean Odom.) | " + " | ".join(
-        f"{baseline[c[0]]:.4g}" for c in COLUMNS) + " |")
-    beats = {c[0]: sum((v < baseline[c[0]]) if c[3] else (v > baseline[c[0]]) for v in values[c[0]])
-             for c in COLUMNS}
-    lines.append("| seeds better than the baseline | " + " | ".join(
-        f"{beats[c[0]]}/{len(rows)}" for c in COLUMNS) + " |")
+    names = [name for name, *_ in COLUMNS]
+    values = {name: [_get(r[source], path) for r in rows.values()] for name, source, path, _ in COLUMNS}
+    baseline = {name: _get(base[source], path) for name, source, path, _ in COLUMNS}
+    beats = {name: sum((v < baseline[name]) if lower else (v > baseline[name]) for v in values[name])
+             for name, _, _, lower in COLUMNS}
+
+    def row(label, cells):
+        return f"| {label} | " + " | ".join(cells) + " |"
+
+    lines = [row("seed", names), "|" + "---|" * (len(COLUMNS) + 1)]
+    lines += [row(seed, (f"{values[n][i]:.4g}" for n in names)) for i, seed in enumerate(rows)]
+    lines.append(row("mean ± std", (f"{np.mean(values[n]):.4g} ± "
+                                    f"{np.std(values[n], ddof=1) if len(rows) > 1 else 0:.2g}" for n in names)))
+    lines.append(row("baseline (constant depth / Mean Odom.)", (f"{baseline[n]:.4g}" for n in names)))
+    lines.append(row("seeds better than the baseline", (f"{beats[n]}/{len(rows)}" for n in names)))
     return "\n".join(lines), {"values": values, "baseline": baseline, "beats": beats, "seeds": list(rows)}
 
 
