@@ -13,7 +13,11 @@ dual-encoder depth network) and pose inference (one 3-frame stack) latency; peak
 table and writes JSON (``step_median_s``, ``infer_median_ms`` and the rest per row).
 Runs unchanged on a GPU. The header names the convolutions that ran (``conv_impl``
 resolved, and for oneDNN how many of its forward / input-gradient / weight-gradient
-kernels the compiled step calls; JSON ``onednn_calls``).
+kernels the compiled step calls; JSON ``onednn_calls``) and, per step, the time inside
+those calls and waiting for their one-call-at-a-time lock (``sdjax.models.onednn.
+kernel_clock``), with the share of the step inside them (JSON ``onednn_run_s_per_step``,
+``onednn_wait_s_per_step``, ``onednn_share_of_step``): the calls run one at a time, so
+the step cannot be shorter than that time.
 
 Host memory: like ``sdjax``'s command line, the benchmark restarts itself once with glibc's
 huge-page tunable (``sdjax.hostmem.reexec``: XLA's per-step temporary buffer is then
@@ -96,7 +100,8 @@ def bench_config(cfg, batch: int):
 class StepTimer:
     """The train step of ``cfg`` at ``batch`` on the synthetic world, compiled and run once
     (the first run allocates), ready to time: calling it runs one step and returns its
-    seconds; ``faults`` holds each timed step's minor page faults. Also used by
+    seconds; ``faults`` holds each timed step's minor page faults and ``kernels`` its
+    oneDNN calls' ``KernelClock`` (empty where oneDNN cannot run). Also used by
     ``bench_vs_torch.py``, which alternates it step by step with PyTorch's."""
 
     def __init__(self, cfg, batch: int):
@@ -109,15 +114,19 @@ class StepTimer:
         self.state, m = self.compiled(self.state, host)
         jax.block_until_ready(m)
         self.faults: list[int] = []
+        self.kernels: list[onednn.KernelClock] = []
 
     def __call__(self) -> float:
         _, host = shard(self.state, self.source.batch(0, self.cfg.batch_size))
         f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        k0 = onednn.kernel_clock()
         t0 = time.perf_counter()
         self.state, m = self.compiled(self.state, host)
         jax.block_until_ready(m)
         dt = time.perf_counter() - t0
         self.faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
+        if k0 is not None:
+            self.kernels.append(onednn.kernel_clock() - k0)
         return dt
 
 
@@ -148,6 +157,11 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
     images = source.batch(0, 1)
     jax.block_until_ready(model.jitted_pose(state.params, images["images"]))
     pose = _median_time(lambda: model.jitted_pose(state.params, images["images"]), infer_runs)
+    # Each step's own oneDNN time, so that the share is not a ratio of two medians.
+    share = [k.run_s / t for k, t in zip(step.kernels, times)] if onednn_calls else []
+    onednn_s = {"onednn_run_s_per_step": float(np.median([k.run_s for k in step.kernels])),
+                "onednn_wait_s_per_step": float(np.median([k.wait_s for k in step.kernels])),
+                "onednn_share_of_step": float(np.median(share))} if share else {}
     params = sum(int(x.size) for x in jax.tree.leaves(state.params))
     peak_mb = _peak_memory_mb()
     if onednn_calls:
@@ -163,7 +177,7 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
             "step_median_s": step_s, "page_faults_per_step": int(np.median(step.faults)),
             "snippets_per_s": batch / step_s, "gflop_per_step": flops / 1e9, "gflops": flops / 1e9 / step_s,
             "peak_fraction": flops / 1e9 / step_s / peak, "infer_median_ms": infer * 1e3, "pose_median_ms": pose * 1e3,
-            "peak_memory_mb": peak_mb, "onednn_calls": onednn_calls}
+            "peak_memory_mb": peak_mb, "onednn_calls": onednn_calls, **onednn_s}
 
 
 def main() -> None:
@@ -194,12 +208,15 @@ def main() -> None:
           f"convolutions: {describe_impl(cfg.depth.conv_impl)} (conv_impl={cfg.depth.conv_impl!r}); "
           f"oneDNN kernels in the compiled step: {calls}; L_ss distance: {native.status(cfg.loss.ss_impl)}; {memory}\n")
     print("| batch | compile (s) | step (s) | snippets/s | GFLOP/step | GFLOP/s | of peak | depth infer (ms) | "
-          "pose infer (ms) | peak memory (MB) | page faults/step |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "pose infer (ms) | peak memory (MB) | page faults/step | oneDNN in step: run / lock wait (s), share |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+        kernels = (f"{r['onednn_run_s_per_step']:.2f} / {r['onednn_wait_s_per_step']:.2f}, "
+                   f"{100 * r['onednn_share_of_step']:.0f}%" if "onednn_run_s_per_step" in r else "-")
         print(f"| {r['batch']} | {r['compile_s']:.1f} | {r['step_median_s']:.3f} | {r['snippets_per_s']:.2f} | "
               f"{r['gflop_per_step']:.0f} | {r['gflops']:.0f} | {100 * r['peak_fraction']:.1f}% | "
-              f"{r['infer_median_ms']:.1f} | {r['pose_median_ms']:.1f} | {r['peak_memory_mb']:.0f} | {r['page_faults_per_step']} |")
+              f"{r['infer_median_ms']:.1f} | {r['pose_median_ms']:.1f} | {r['peak_memory_mb']:.0f} | "
+              f"{r['page_faults_per_step']} | {kernels} |")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({"device": where, "config": args.config, "set": args.set, "conv_impl": impl,

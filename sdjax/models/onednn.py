@@ -30,6 +30,7 @@ device around each call (the custom call has no partitioning rule), so the parti
 XLA layers are kept there. Only float32 runs through oneDNN; other dtypes take ``"fast"``.
 
 ``status()`` says which, and why: the training and benchmark headers print it.
+``kernel_clock()`` times the calls (``experiments/bench.py`` reports the step's share).
 """
 
 from __future__ import annotations
@@ -39,14 +40,15 @@ import functools
 import os
 import sysconfig
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from sdjax import _native
 
-__all__ = ["TARGETS", "OneDNNUnavailable", "available", "build", "conv", "conv_transpose", "require",
-           "same_transpose_pad", "status", "unavailable_reason"]
+__all__ = ["TARGETS", "KernelClock", "OneDNNUnavailable", "available", "build", "conv", "conv_transpose",
+           "kernel_clock", "require", "same_transpose_pad", "status", "unavailable_reason"]
 
 SOURCE = Path(__file__).with_name("onednn_conv.cc")
 #: The FFI targets of the three kernels (forward, input gradient, weight gradient), as the
@@ -116,6 +118,35 @@ def status() -> str:
     """One line for run headers: the oneDNN version that runs, or why it does not."""
     why = unavailable_reason()
     return f"oneDNN {_load().sdjax_onednn_version().decode()}" if why is None else f"oneDNN unavailable: {why}"
+
+
+class KernelClock(NamedTuple):
+    """What this process's oneDNN calls have cost so far (or between two readings: ``b - a``).
+
+    ``run_s`` is the time inside the calls (kernels and kernel reorders), ``wait_s`` the
+    time calls waited for the one-call-at-a-time lock (an XLA thread idle while another's
+    call has the cores). The calls run one at a time, so a train step cannot be shorter
+    than its ``run_s``: where that is most of the step, the step is bound by oneDNN's
+    kernels, the ones PyTorch runs, and not by XLA's part of it.
+    """
+
+    calls: int  #: oneDNN calls made
+    wait_s: float  #: seconds waiting for the lock, summed over calls
+    run_s: float  #: seconds inside the lock, summed over calls
+
+    def __sub__(self, other: KernelClock) -> KernelClock:
+        return KernelClock(self.calls - other.calls, self.wait_s - other.wait_s, self.run_s - other.run_s)
+
+
+def kernel_clock() -> KernelClock | None:
+    """The oneDNN calls' :class:`KernelClock` since the extension loaded; ``None`` where
+    it cannot run here. Difference two readings to time a stretch of work."""
+    so = _load()
+    if isinstance(so, OneDNNUnavailable):
+        return None
+    out = (ctypes.c_int64 * 3)()
+    so.sdjax_onednn_clock(out)
+    return KernelClock(int(out[0]), out[1] / 1e9, out[2] / 1e9)
 
 
 def require() -> None:

@@ -10,6 +10,8 @@
 // brgemm convolutions read directly, so no activation is copied.
 
 #include <array>
+#include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -114,11 +116,25 @@ std::mutex& exec_mutex() {
   return mu;
 }
 
+// What the calls cost, summed since the library loaded (sdjax_onednn_clock): how many,
+// the nanoseconds spent waiting for the lock above and running inside it. A step whose
+// oneDNN time is most of its wall time is bound by these kernels, not by XLA.
+std::atomic<int64_t> clock_calls{0}, clock_wait_ns{0}, clock_run_ns{0};
+
+int64_t ns_between(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(b - a).count();
+}
+
 template <typename F>
 ffi::Error guarded(F&& f) {
   try {
+    const auto asked = std::chrono::steady_clock::now();
     std::lock_guard<std::mutex> lock(exec_mutex());
+    const auto got = std::chrono::steady_clock::now();
     f();
+    clock_calls += 1;
+    clock_wait_ns += ns_between(asked, got);
+    clock_run_ns += ns_between(got, std::chrono::steady_clock::now());
     return ffi::Error::Success();
   } catch (const dnnl::error& e) {
     return ffi::Error(ffi::ErrorCode::kInternal, std::string("oneDNN: ") + e.what());
@@ -208,4 +224,12 @@ extern "C" const char* sdjax_onednn_version() {
            std::to_string(d->patch) + " (" + d->hash + ")";
   }();
   return v.c_str();
+}
+
+// The counters above: out[0] calls, out[1] ns waiting for the one-call lock, out[2] ns
+// running (the kernels with their kernel reorders).
+extern "C" void sdjax_onednn_clock(int64_t* out) {
+  out[0] = clock_calls.load();
+  out[1] = clock_wait_ns.load();
+  out[2] = clock_run_ns.load();
 }

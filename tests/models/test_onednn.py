@@ -105,6 +105,35 @@ def test_conv_under_vmap_and_check_grads():
 
 
 @needs_onednn
+def test_the_kernel_clock_counts_each_call_and_its_time():
+    """A forward is one oneDNN call, its VJP two more (input and weight gradient); the
+    clock's times grow with a convolution 100x the size and never go negative."""
+    rng = np.random.default_rng(5)
+    pad = ((1, 1), (1, 1))
+    f = jax.jit(lambda a, b: onednn.conv(a, b, (1, 1), pad))
+    g = jax.jit(jax.grad(lambda a, b: jnp.sum(onednn.conv(a, b, (1, 1), pad) ** 2), argnums=(0, 1)))
+    small, big = _data(rng, (1, 4, 4, 3), (3, 3, 3, 4)), _data(rng, (2, 40, 40, 16), (3, 3, 16, 16))
+    for args in (small, big):  # compiled, and the primitives built, before the clock runs
+        jax.block_until_ready((f(*args), g(*args)))
+
+    def clocked(fn, args):
+        k0 = onednn.kernel_clock()
+        jax.block_until_ready(fn(*args))
+        return onednn.kernel_clock() - k0
+
+    assert clocked(f, small).calls == 1
+    assert clocked(g, small).calls == 3
+    for k in (clocked(f, small), clocked(g, big)):
+        assert k.run_s > 0 and k.wait_s >= 0
+    assert min(clocked(g, big).run_s for _ in range(3)) > max(clocked(g, small).run_s for _ in range(3))
+
+
+def test_the_kernel_clock_is_none_without_the_extension(fresh_extension, tmp_path, monkeypatch):
+    monkeypatch.setenv("SDJAX_ONEDNN_ROOT", str(tmp_path))
+    assert onednn.kernel_clock() is None
+
+
+@needs_onednn
 def test_layers_and_network_under_onednn_equal_xla():
     """Conv / ConvTranspose / the whole dual-encoder network: the same parameters, the same
     function and gradients under "onednn" as under "xla" (tiny levels take "fast")."""
