@@ -107,12 +107,12 @@ def test_conv_under_vmap_and_check_grads():
 @needs_onednn
 def test_the_kernel_clock_counts_each_call_and_its_time():
     """A forward is one oneDNN call, its VJP two more (input and weight gradient); the
-    clock's times grow with a convolution 100x the size and never go negative."""
+    clock's times grow with a convolution ~10^4 times the work and never go negative."""
     rng = np.random.default_rng(5)
     pad = ((1, 1), (1, 1))
     f = jax.jit(lambda a, b: onednn.conv(a, b, (1, 1), pad))
     g = jax.jit(jax.grad(lambda a, b: jnp.sum(onednn.conv(a, b, (1, 1), pad) ** 2), argnums=(0, 1)))
-    small, big = _data(rng, (1, 4, 4, 3), (3, 3, 3, 4)), _data(rng, (2, 40, 40, 16), (3, 3, 16, 16))
+    small, big = _data(rng, (1, 4, 4, 3), (3, 3, 3, 4)), _data(rng, (4, 64, 64, 32), (3, 3, 32, 32))
     for args in (small, big):  # compiled, and the primitives built, before the clock runs
         jax.block_until_ready((f(*args), g(*args)))
 
@@ -125,7 +125,9 @@ def test_the_kernel_clock_counts_each_call_and_its_time():
     assert clocked(g, small).calls == 3
     for k in (clocked(f, small), clocked(g, big)):
         assert k.run_s > 0 and k.wait_s >= 0
-    assert min(clocked(g, big).run_s for _ in range(3)) > max(clocked(g, small).run_s for _ in range(3))
+    # Medians of five, so that one preempted call on a busy machine does not decide it.
+    assert np.median([clocked(g, big).run_s for _ in range(5)]) > 3 * np.median([clocked(g, small).run_s
+                                                                                 for _ in range(5)])
 
 
 def test_the_kernel_clock_is_none_without_the_extension(fresh_extension, tmp_path, monkeypatch):
