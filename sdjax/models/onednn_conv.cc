@@ -18,6 +18,7 @@
 #include <mutex>
 #include <stdexcept>
 #include <string>
+#include <unordered_map>
 
 #include "oneapi/dnnl/dnnl.hpp"
 #include "xla/ffi/api/ffi.h"
@@ -68,20 +69,25 @@ const Prims& prims(const Key& k) {
   memory::desc w_any({Co, C, kh, kw}, dt::f32, tag::any);
   memory::dims strides{sh, sw}, pad_l{pt, pl}, pad_r{pb, pr};
   auto p = std::make_unique<Prims>();
+  // Each call gets its own scratchpad (with_scratchpad below), not the library's global
+  // one: with that, the gemm-based weight gradient oneDNN picks for tiny maps (2x7, 512
+  // channels) crashed in its im2col once enough other primitives had run.
+  dnnl::primitive_attr attr;
+  attr.set_scratchpad_mode(dnnl::scratchpad_mode::user);
   // oneDNN's reorder to its own layout reads either order at no extra cost.
   p->w_user = hwoi ? memory::desc({Co, C, kh, kw}, dt::f32, memory::dims{C, 1, kw * Co * C, Co * C})
                    : memory::desc({Co, C, kh, kw}, dt::f32, tag::hwio);
   p->fwd_pd = dnnl::convolution_forward::primitive_desc(
       eng, dnnl::prop_kind::forward_training, dnnl::algorithm::convolution_direct, x_md,
-      w_any, y_md, strides, pad_l, pad_r);
+      w_any, y_md, strides, pad_l, pad_r, attr);
   p->fwd = dnnl::convolution_forward(p->fwd_pd);
   p->bwd_data_pd = dnnl::convolution_backward_data::primitive_desc(
       eng, dnnl::algorithm::convolution_direct, x_md, w_any, y_md, strides, pad_l, pad_r,
-      p->fwd_pd);
+      p->fwd_pd, attr);
   p->bwd_data = dnnl::convolution_backward_data(p->bwd_data_pd);
   p->bwd_weights_pd = dnnl::convolution_backward_weights::primitive_desc(
       eng, dnnl::algorithm::convolution_direct, x_md, w_any, y_md, strides, pad_l, pad_r,
-      p->fwd_pd);
+      p->fwd_pd, attr);
   p->bwd_weights = dnnl::convolution_backward_weights(p->bwd_weights_pd);
   return *(cache[k] = std::move(p));
 }
@@ -103,6 +109,13 @@ memory kernel_as(const memory::desc& want, const memory::desc& user, void* data,
   memory mem(want, eng);
   dnnl::reorder(user_mem, mem).execute(s, user_mem, mem);
   return mem;
+}
+
+// `args` plus a scratchpad of the size `pd` asks for, freed when the call returns.
+std::unordered_map<int, memory> with_scratchpad(const dnnl::primitive_desc_base& pd,
+                                                std::unordered_map<int, memory> args) {
+  args.insert({DNNL_ARG_SCRATCHPAD, memory(pd.scratchpad_desc(), cpu_engine())});
+  return args;
 }
 
 // One oneDNN call at a time. XLA:CPU runs independent operations on several threads
@@ -153,7 +166,7 @@ ffi::Error ConvForward(ffi::Buffer<ffi::F32, 4> x, ffi::Buffer<ffi::F32, 4> w,
     memory x_mem(p.fwd_pd.src_desc(), eng, x.untyped_data());
     memory y_mem(p.fwd_pd.dst_desc(), eng, y->untyped_data());
     memory w_mem = kernel_as(p.fwd_pd.weights_desc(), p.w_user, w.untyped_data(), s);
-    p.fwd.execute(s, {{DNNL_ARG_SRC, x_mem}, {DNNL_ARG_WEIGHTS, w_mem}, {DNNL_ARG_DST, y_mem}});
+    p.fwd.execute(s, with_scratchpad(p.fwd_pd, {{DNNL_ARG_SRC, x_mem}, {DNNL_ARG_WEIGHTS, w_mem}, {DNNL_ARG_DST, y_mem}}));
     s.wait();
   });
 }
@@ -168,8 +181,8 @@ ffi::Error ConvInputGrad(ffi::Buffer<ffi::F32, 4> dy, ffi::Buffer<ffi::F32, 4> w
     memory dy_mem(p.bwd_data_pd.diff_dst_desc(), eng, dy.untyped_data());
     memory dx_mem(p.bwd_data_pd.diff_src_desc(), eng, dx->untyped_data());
     memory w_mem = kernel_as(p.bwd_data_pd.weights_desc(), p.w_user, w.untyped_data(), s);
-    p.bwd_data.execute(
-        s, {{DNNL_ARG_DIFF_DST, dy_mem}, {DNNL_ARG_WEIGHTS, w_mem}, {DNNL_ARG_DIFF_SRC, dx_mem}});
+    p.bwd_data.execute(s, with_scratchpad(p.bwd_data_pd, {{DNNL_ARG_DIFF_DST, dy_mem}, {DNNL_ARG_WEIGHTS, w_mem},
+                                                          {DNNL_ARG_DIFF_SRC, dx_mem}}));
     s.wait();
   });
 }
@@ -187,8 +200,8 @@ ffi::Error ConvWeightGrad(ffi::Buffer<ffi::F32, 4> x, ffi::Buffer<ffi::F32, 4> d
     memory user(p.w_user, eng, dw->untyped_data());
     const memory::desc& want = p.bwd_weights_pd.diff_weights_desc();
     memory dw_mem = want == p.w_user ? user : memory(want, eng);
-    p.bwd_weights.execute(
-        s, {{DNNL_ARG_SRC, x_mem}, {DNNL_ARG_DIFF_DST, dy_mem}, {DNNL_ARG_DIFF_WEIGHTS, dw_mem}});
+    p.bwd_weights.execute(s, with_scratchpad(p.bwd_weights_pd, {{DNNL_ARG_SRC, x_mem}, {DNNL_ARG_DIFF_DST, dy_mem},
+                                                                {DNNL_ARG_DIFF_WEIGHTS, dw_mem}}));
     if (want != p.w_user) dnnl::reorder(dw_mem, user).execute(s, dw_mem, user);
     s.wait();
   });

@@ -67,6 +67,9 @@ def test_conv_equals_xla_values_and_gradients(n, h, w, c, co, k, s, pad, seed):
     ((2, 33, 51, 19), (7, 7, 19, 32), (2, 2), ((3, 3), (3, 3))),      # the first semantic layer, odd sizes
     ((2, 16, 20, 32), (5, 5, 32, 16), (1, 1), ((2, 2), (2, 2))),
     ((3, 10, 12, 3), (5, 3, 3, 5), (2, 1), ((-1, 2), (1, -1))),       # rectangular kernel, mixed strides, crops
+    # The deepest level: oneDNN's gemm-based weight gradient, with its im2col scratchpad
+    # (it crashed on the library's shared scratchpad; each call now has its own).
+    ((12, 2, 7, 512), (3, 3, 512, 512), (1, 1), ((1, 1), (1, 1))),
 ])
 def test_conv_on_network_like_shapes(x_shape, w_shape, strides, padding):
     rng = np.random.default_rng(1)
