@@ -6,6 +6,8 @@ imports under ``if TYPE_CHECKING:`` are for annotations and do not count.
 """
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -116,3 +118,26 @@ def test_readme_layout_and_architecture_doc_name_every_module():
     parts = {_part(_module_name(p)) for p in MODULES} - {"(root)", "__main__", "configs"}
     undocumented = sorted(p for p in parts if f"`{p}`" not in architecture and f"{p}/" not in architecture)
     assert not undocumented, f"docs/architecture.md does not place {undocumented}"
+
+
+def test_importing_sdjax_does_not_import_torch():
+    """Where torch is installed (the ``bench`` extra), importing it brings its own libgomp,
+    which must not become the OpenMP runtime oneDNN runs on (``sdjax.train.loop``'s
+    ``_summary_writer``). Every attempt to import torch is recorded, whether or not torch
+    is installed here, so the test checks the same thing on either machine."""
+    code = (
+        "import sys\n"
+        "asked = []\n"
+        "class Recorder:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'torch':\n"
+        "            asked.append(name)\n"
+        "        return None\n"
+        "sys.meta_path.insert(0, Recorder())\n"
+        "import sdjax, sdjax.cli, sdjax.jobs, sdjax.train, sdjax.train.loop, sdjax.models\n"
+        "print('torch imports:', sorted(set(asked)))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          cwd=PACKAGE.parent)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "torch imports: []" in done.stdout, done.stdout

@@ -40,7 +40,6 @@ from pathlib import Path
 import jax
 import numpy as np
 from jax.experimental import multihost_utils
-from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
 from sdjax import hostmem
@@ -201,6 +200,15 @@ def _sigint_flag():
         signal.signal(signal.SIGINT, previous)
 
 
+def _summary_writer(path: Path, *, purge_step: int | None):
+    """tensorboardX's writer, imported only here: tensorboardX imports torch at import
+    where torch is installed (the ``bench`` extra), 1.4 s and ~200 MB here, and with it a
+    second OpenMP runtime (torch's bundled ``libgomp``, then the one oneDNN's calls run
+    on). At module level every ``import sdjax.train`` paid that, benchmarks included."""
+    from tensorboardX import SummaryWriter
+    return SummaryWriter(str(path), purge_step=purge_step)
+
+
 def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = True, source=None) -> dict:
     """Trains (or resumes) ``config`` in ``workdir``; returns the last logged metrics.
 
@@ -244,7 +252,7 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source) -
     source = source or make_source(config, show_progress=show_progress and primary)
     step_fn = make_train_step(model)
     picture = source.batch(2**40, 1) if primary else None  # a fixed snippet, from a step no run reaches
-    writer = SummaryWriter(str(workdir / "tensorboard"), purge_step=start + 1 if start else None) if primary else None
+    writer = _summary_writer(workdir / "tensorboard", purge_step=start + 1 if start else None) if primary else None
     last: dict = {}
     t_last, n_last = time.perf_counter(), 0
     bar = tqdm(total=config.steps, initial=start, desc="train", unit="step", disable=not (show_progress and primary),
