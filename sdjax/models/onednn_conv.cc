@@ -121,9 +121,9 @@ std::unordered_map<int, memory> with_scratchpad(const dnnl::primitive_desc_base&
 // One oneDNN call at a time. XLA:CPU runs independent operations on several threads
 // (the two encoders' backward passes, say); two oneDNN primitives started at once from two
 // of them, each with an OpenMP team as wide as the machine, hung the step here (a weight
-// gradient spinning forever on a 2-core machine), and the library's default scratchpad
-// is shared between primitives. Each call already uses every core; one thread per call
-// with calls in parallel instead was measured slower (5.0 s a step against 4.1-4.5).
+// gradient spinning forever on a 2-core machine). Each call already uses every core; one
+// thread per call with calls in parallel instead was measured slower (5.0 s a step against
+// 4.1-4.5), and oneDNN's TBB build with calls in parallel no faster (see the README).
 std::mutex& exec_mutex() {
   static std::mutex mu;
   return mu;
