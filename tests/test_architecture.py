@@ -121,9 +121,9 @@ def test_readme_layout_and_architecture_doc_name_every_module():
 
 
 def test_importing_sdjax_does_not_import_torch():
-    """Where torch is installed (the ``bench`` extra), importing it brings its own libgomp,
-    which must not become the OpenMP runtime oneDNN runs on (``sdjax.train.loop``'s
-    ``_summary_writer``). Every attempt to import torch is recorded, whether or not torch
+    """Where torch is installed (the ``bench`` extra), importing it costs seconds and
+    hundreds of MB and brings its own libgomp into the process; only writing TensorBoard
+    events needs it (``sdjax.train.loop._summary_writer``). Every attempt to import torch is recorded, whether or not torch
     is installed here, so the test checks the same thing on either machine."""
     code = (
         "import sys\n"

@@ -133,8 +133,8 @@ def test_the_kernel_clock_counts_each_call_and_its_time():
                                                                                  for _ in range(5)])
 
 
-def test_the_kernel_clock_is_none_without_the_extension(fresh_extension, tmp_path, monkeypatch):
-    monkeypatch.setenv("SDJAX_ONEDNN_ROOT", str(tmp_path))
+def test_the_kernel_clock_is_none_without_the_extension(fresh_extension, tmp_path):
+    fresh_extension.setenv("SDJAX_ONEDNN_ROOT", str(tmp_path / "nowhere"))
     assert onednn.kernel_clock() is None
 
 
