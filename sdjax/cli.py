@@ -130,7 +130,8 @@ def _train(args: argparse.Namespace) -> int:
         if cluster:
             raise SystemExit(f"sdjax train: argument --local-processes: chooses the cluster itself; drop {cluster[0]}")
         argv = ["train", "--config", args.config, "--workdir", args.workdir, "--join-timeout", str(args.join_timeout),
-                *[a for kv in args.set for a in ("--set", kv)], *(["--no-progress"] if args.no_progress else [])]
+                *[a for kv in args.set for a in ("--set", kv)], *(["--no-progress"] if args.no_progress else []),
+                *(["--init-from", args.init_from] if args.init_from else [])]
         try:
             rc = launch_local(argv, args.local_processes, log_dir=Path(args.workdir) / "logs")
             if rc == 130:
@@ -143,7 +144,8 @@ def _train(args: argparse.Namespace) -> int:
     try:
         last = run_training(config, args.workdir, distributed=args.distributed, coordinator=args.coordinator,
                             num_processes=args.num_processes, process_id=args.process_id,
-                            join_timeout=args.join_timeout, show_progress=not args.no_progress)
+                            join_timeout=args.join_timeout, show_progress=not args.no_progress,
+                            init_from=args.init_from)
     except Interrupted as e:
         print(f"sdjax train: {e}", file=sys.stderr)
         return 130
@@ -409,6 +411,11 @@ def _add_train(sub) -> None:
     )
     _config_args(p, required=True)
     p.add_argument("--workdir", required=True, help="where checkpoints, metrics.jsonl, tensorboard/ and images/ go")
+    p.add_argument("--init-from", metavar="CKPT_OR_WORKDIR",
+                   help="start a new run from this checkpoint's network weights (not its optimizer or step; like "
+                   "monodepth2's --load_weights_folder). Layers must match in shape; a map-free run from a "
+                   "dual-encoder checkpoint takes the RGB encoder, decoder and pose net. Ignored when WORKDIR "
+                   "already holds a checkpoint (the run resumes from it). What was taken: WORKDIR/init_from.json")
     _progress(p)
     g = p.add_argument_group(
         "several processes (multi-host)",

@@ -129,6 +129,23 @@ class Encoder(nnx.Module):
         return stages
 
 
+def decoder_inputs(config: DepthNetConfig) -> dict[str, tuple[tuple[str, int], ...]]:
+    """The parts of each decoder layer's input channels, in ``DepthNet.__call__``'s order:
+    ``{"upconvs/0": (("rgb", c), ("sem", c)), "iconvs/4": (("up", c), ("rgb", c), ("sem", c),
+    ("disp", 1)), ...}`` (``sem`` only with the semantic encoder). What a kernel's input
+    rows mean, so weights can move between an RGB-only and a dual-encoder network
+    (``sdjax.models.warm_start``)."""
+    enc, dec = config.channels(ENCODER_WIDTHS), config.channels(DECODER_WIDTHS)
+    encoders = ("rgb", "sem") if config.semantic_encoder else ("rgb",)
+    parts = {"upconvs/0": tuple((e, enc[6]) for e in encoders)}
+    for i, c in enumerate(dec):
+        if i > 0:
+            parts[f"upconvs/{i}"] = (("up", dec[i - 1]),)
+        skip = tuple((e, enc[5 - i]) for e in encoders) if i < 6 else ()
+        parts[f"iconvs/{i}"] = (("up", c),) + skip + ((("disp", 1),) if i >= 4 else ())
+    return parts
+
+
 def _crop(x, like):
     return x[:, : like.shape[1], : like.shape[2]]
 

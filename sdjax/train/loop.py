@@ -46,11 +46,12 @@ from sdjax import hostmem
 from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.errors import ArgumentError
-from sdjax.train.checkpoint import Checkpoints
+from sdjax.train.checkpoint import Checkpoints, load_trained
 from sdjax.models import predict_depths
 from sdjax.losses import native
 from sdjax.models.layers import describe_impl
-from sdjax.train.state import create
+from sdjax.models.warm_start import transfer
+from sdjax.train.state import create, make_optimizer
 from sdjax.train.step import check_finite, make_train_step, mesh, process_rows, replicate, shard_batch
 from sdjax.visual import depth_colour, to_uint8, write_rgb
 
@@ -209,11 +210,42 @@ def _summary_writer(path: Path, *, purge_step: int | None):
     return SummaryWriter(str(path), purge_step=purge_step)
 
 
-def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = True, source=None) -> dict:
+def _warm_start(config: TrainConfig, state, init_from, workdir: Path):
+    """``state`` with the network weights of the checkpoint ``init_from`` (not its optimizer
+    state or step: a new run starts at step 0 with fresh Adam moments); the source and what
+    was taken go to ``<workdir>/init_from.json`` and the terminal."""
+    try:
+        _, params, source_config, source_step = load_trained(init_from)
+    except ArgumentError as e:  # told in this argument's name
+        raise ArgumentError(e.template.replace("{checkpoint", "{init_from"),
+                            init_from=e.arguments.get("checkpoint", init_from)) from None
+    try:
+        params, notes = transfer(params, state.params, source_depth=source_config.depth, target_depth=config.depth)
+    except ValueError as e:
+        raise ArgumentError(f"{{init_from}}: cannot start this run from it: {e}", init_from=init_from) from None
+    for name in ("pose_width", "pose_translation_scale", "pose_rotation_scale", "pose_centred_inputs"):
+        if getattr(source_config, name) != getattr(config, name):
+            notes.append(f"the checkpoint's {name} is {getattr(source_config, name)!r}, this run's "
+                         f"{getattr(config, name)!r}")
+    state = state.replace(params=params, opt_state=make_optimizer(config).init(params))
+    if _primary():
+        record = {"init_from": str(Path(init_from).resolve()), "step": source_step, "notes": notes,
+                  "source_config": to_dict(source_config)}
+        (workdir / "init_from.json").write_text(json.dumps(record, indent=2))
+        print(f"sdjax train: network weights from {init_from} (step {source_step}); optimizer and step start anew"
+              + "".join(f"; {n}" for n in notes))
+    return state
+
+
+def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = True, source=None,
+          init_from: str | Path | None = None) -> dict:
     """Trains (or resumes) ``config`` in ``workdir``; returns the last logged metrics.
 
     A run already at ``config.steps`` (or past it) trains nothing and returns its last
     logged metrics with ``"already_done": True``. One run per workdir at a time (a lock).
+    ``init_from`` (a training workdir or its ``checkpoints/`` folder) starts a new run from
+    that checkpoint's network weights (``sdjax.models.warm_start``); a workdir that holds a
+    checkpoint resumes from its own instead, and says so.
     """
     workdir = Path(workdir)
     if workdir.exists() and not workdir.is_dir():
@@ -226,20 +258,27 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
         print(f"sdjax train: convolutions: {describe_impl(config.depth.conv_impl)}; "
               f"L_ss distance: {native.status(config.loss.ss_impl)}; {hostmem.status()}")
     with lock:
-        return _train(config, workdir, show_progress=show_progress, source=source)
+        return _train(config, workdir, show_progress=show_progress, source=source, init_from=init_from)
 
 
-def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source) -> dict:
-    model, state = create(config)
+def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, init_from) -> dict:
+    if init_from is not None and not Path(init_from).exists():  # before anything compiles
+        raise ArgumentError("{init_from}: no such directory", init_from=init_from)
+    model, fresh = create(config)
     m = mesh()
     # Placed once, before the restore: the checkpoint is read straight into the replicated
     # layout (with several processes, no process could place a host copy afterwards).
-    state = replicate(state, m)
+    state = replicate(fresh, m)
     ckpt = Checkpoints(workdir / "checkpoints", config)
     restored = ckpt.restore_latest(state)
     if restored is not None:
         _check_resumable(restored[1]["config"], config, ckpt.directory)
         state = restored[0]
+        if init_from is not None and _primary():
+            print(f"sdjax train: resuming from {ckpt.directory} (step {int(jax.device_get(state.step))}); "
+                  f"--init-from {init_from} applies only to a new run")
+    elif init_from is not None:
+        state = replicate(_warm_start(config, fresh, init_from, workdir), m)
     primary = _primary()
     if primary:  # after the check: never a rejected config
         (workdir / "config.json").write_text(json.dumps(to_dict(config), indent=2))

@@ -35,7 +35,10 @@ def _split(tmp_path: Path, lines: list[str]) -> Path:
 def test_raw_calibration_images_and_scans():
     raw = KittiRaw(REAL / "raw")
     cam = read_calib_independently(REAL / "raw" / "2011_09_26" / "calib_cam_to_cam.txt")
-    assert sorted(raw.frames(DRIVE, "l")) == list(range(1, 12)) == sorted(raw.frames(DRIVE, "r"))
+    for side, folder in (("l", "image_02"), ("r", "image_03")):
+        on_disk = sorted(int(p.stem) for p in (REAL / "raw" / DRIVE / folder / "data").glob("*.png"))
+        assert sorted(raw.frames(DRIVE, side)) == on_disk and len(on_disk) >= 11
+    assert set(range(1, 12)) <= set(raw.frames(DRIVE, "l")) & set(raw.frames(DRIVE, "r"))
     for side, c in (("l", "02"), ("r", "03")):
         calib = raw.calibration(DRIVE, side)
         np.testing.assert_allclose(calib.K, cam[f"P_rect_{c}"].reshape(3, 4)[:, :3])
