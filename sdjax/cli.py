@@ -15,7 +15,9 @@ import numpy as np
 
 from sdjax import hostmem
 from sdjax.config import available_configs, load_config
-from sdjax.data.kitti import KittiRaw, convert_labels, export_gt_depths, lidar_overlay, read_split
+from sdjax.data.kitti import (
+    KittiRaw, convert_labels, export_annotated_depths, export_gt_depths, lidar_overlay, read_split,
+)
 from sdjax.data.synthetic.export import export
 from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
@@ -162,6 +164,19 @@ def _train(args: argparse.Namespace) -> int:
 
 def _kitti_export_gt(args: argparse.Namespace) -> int:
     lines = read_split(args.split, "test")
+    source = args.source or ("annotated" if args.annotated or Path(str(args.split)).name == "eigen_benchmark"
+                             else "lidar")
+    if source == "annotated":
+        if args.root is None and args.annotated is None:
+            raise SystemExit("sdjax kitti export-gt: annotated ground truth needs --annotated (KITTI's "
+                             "data_depth_annotated folder) or --root (a raw folder holding them, monodepth2's layout)")
+        out = export_annotated_depths(lines, args.out, annotated=args.annotated, raw=args.root,
+                                      show_progress=not args.no_progress)
+        where = args.annotated or args.root
+        print(f"wrote {len(lines)} annotated ground-truth depth maps (from {where}) to {out}")
+        return 0
+    if args.root is None:
+        raise SystemExit("sdjax kitti export-gt: LiDAR ground truth needs --root (the KITTI raw folder)")
     out = export_gt_depths(KittiRaw(args.root), lines, args.out, depth=args.depth, pixel=args.pixel,
                            show_progress=not args.no_progress)
     print(f"wrote {len(lines)} ground-truth depth maps to {out}")
@@ -292,11 +307,19 @@ def _add_kitti(sub) -> None:
     kitti_sub = kitti.add_subparsers(dest="kitti_command", metavar="COMMAND", required=True)
     p = kitti_sub.add_parser(
         "export-gt",
-        help="LiDAR ground-truth depth of a test split, like monodepth2's export_gt_depth.py",
-        description="Projects the velodyne scan of every line of a split into camera 2 and saves the sparse "
-        "depth maps, in the split's order, as OUT (npz: `data`, one map per line, and `files`).",
+        help="ground-truth depth of a test split (LiDAR or KITTI's annotated maps), like monodepth2's "
+        "export_gt_depth.py",
+        description="Saves the ground-truth depth of every line of a split, in the split's order, as OUT (npz: "
+        "`data`, one map per line, `files` and `kind`). LiDAR: the velodyne scan projected into camera 2 (the "
+        "Eigen split). Annotated: KITTI's data_depth_annotated maps (the eigen_benchmark split, the default "
+        "there), scored by `eval depth` as monodepth2 does: every annotated pixel, no Garg crop.",
     )
-    p.add_argument("--root", required=True, help="KITTI raw folder (holding <date>/<date>_drive_<id>_sync)")
+    p.add_argument("--root", help="KITTI raw folder (holding <date>/<date>_drive_<id>_sync); for annotated ground "
+                   "truth without --annotated, the maps are looked for inside its drive folders (monodepth2)")
+    p.add_argument("--source", choices=("lidar", "annotated"),
+                   help="default: annotated for eigen_benchmark or with --annotated, else lidar")
+    p.add_argument("--annotated", help="KITTI's data_depth_annotated folder (train/ and val/ of drive folders, "
+                   ".../proj_depth/groundtruth/image_02/*.png: docs/kitti.md)")
     p.add_argument("--split", required=True,
                    help="a split name in the package (eigen, eigen_benchmark) or a split file in monodepth2's format")
     p.add_argument("--out", required=True, help="output .npz, e.g. gt_depths.npz")

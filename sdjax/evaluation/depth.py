@@ -67,15 +67,16 @@ def resize_to(pred_depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return 1.0 / np.maximum(disp, 1e-6)
 
 
-def _valid(pred_depths, gt_depths, min_depth, max_depth, crop) -> list:
+def _valid(pred_depths, gt_depths, min_depth, max_depth, crop, gt_max_depth=None) -> list:
     """``(index, gt, pred resized to it, evaluated mask)`` per image, float64."""
     kept = []
+    gt_max = max_depth if gt_max_depth is None else gt_max_depth
     for i, (pred, gt) in enumerate(zip(pred_depths, gt_depths)):
         gt = np.asarray(gt, np.float64)
         pred = resize_to(np.asarray(pred, np.float64), gt.shape)
-        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(*gt.shape, crop)
+        mask = (gt > min_depth) & (gt < gt_max) & crop_mask(*gt.shape, crop)
         if not mask.any():
-            raise ValueError(f"evaluate_depth: image {i} has no ground truth in ({min_depth}, {max_depth}) m inside the crop")
+            raise ValueError(f"evaluate_depth: image {i} has no ground truth in ({min_depth}, {gt_max}) m inside the crop")
         kept.append((i, gt, pred, mask))
     return kept
 
@@ -91,22 +92,27 @@ def _ratios(kept, scaling: str) -> np.ndarray:
 
 
 def scale_ratios(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth: float = 80.0, crop: str = "garg",
-                 scaling: str = "median") -> np.ndarray:
+                 scaling: str = "median", gt_max_depth: float | None = None) -> np.ndarray:
     """The ``[N]`` factors ``evaluate_depth`` multiplies each prediction by (same arguments):
     per-image ratios of medians, one ratio for the set, or ones."""
     if scaling not in SCALINGS:
         raise ValueError(f"scale_ratios: scaling must be one of {SCALINGS}, got {scaling!r}")
-    return _ratios(_valid(pred_depths, gt_depths, min_depth, max_depth, crop), scaling)
+    return _ratios(_valid(pred_depths, gt_depths, min_depth, max_depth, crop, gt_max_depth), scaling)
 
 
 def evaluate_depth(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth: float = 80.0,
-                   crop: str = "garg", scaling: str = "median", semantics=None, dynamic=None) -> dict:
+                   crop: str = "garg", scaling: str = "median", semantics=None, dynamic=None,
+                   gt_max_depth: float | None = None) -> dict:
     """Scores predictions against ground truth, image by image.
 
     Args:
       pred_depths: ``N`` predicted depth maps (any size; resized to each ground truth).
       gt_depths: ``N`` ground-truth maps (0 where unknown).
-      min_depth, max_depth: the evaluated range (the paper: 80 m cap).
+      min_depth, max_depth: the evaluated range (the paper: 80 m cap); predictions are
+        clipped to it.
+      gt_max_depth: the cap on the ground truth, when it is not ``max_depth``:
+        monodepth2 scores KITTI's annotated maps (``eigen_benchmark``) on every pixel with
+        ground truth (``np.inf`` here, and ``crop="none"``) and still clips predictions to 80 m.
       crop: ``"garg"`` or ``"none"``.
       scaling: ``"median"`` (per image), ``"global"`` (one ratio of medians over all valid
         pixels of the set), or ``"none"`` (a prediction in metres).
@@ -126,7 +132,7 @@ def evaluate_depth(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth
     for name, extra in (("semantics", semantics), ("dynamic", dynamic)):
         if extra is not None and len(extra) != len(gt_depths):
             raise ValueError(f"evaluate_depth: {len(extra)} {name} maps for {len(gt_depths)} images")
-    kept = _valid(pred_depths, gt_depths, min_depth, max_depth, crop)
+    kept = _valid(pred_depths, gt_depths, min_depth, max_depth, crop, gt_max_depth)
     ratios = _ratios(kept, scaling)
     per_image, pooled_gt, pooled_pred = [], [], []
     for (i, gt, pred, mask), r in zip(kept, ratios):

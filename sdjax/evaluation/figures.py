@@ -36,6 +36,29 @@ def depth_strip(path, rows) -> Path:
     return write_rgb(path, np.concatenate(out, axis=0))
 
 
+def lidar_error_strip(path, rows, *, vmax: float = 0.3) -> Path:
+    """Writes a PNG with one row per example: image | prediction | the LiDAR points' abs-rel
+    error drawn on the (dimmed) image, 0 black to ``vmax`` yellow (inferno).
+
+    ``rows``: ``(image [H, W, 3] in [0, 1], pred [H, W], gt [H, W])`` as ``depth_strip``,
+    ground truth sparse (0 where no point); each point is drawn 3x3 pixels.
+    """
+    out = []
+    for image, pred, gt in rows:
+        H, W = gt.shape
+        image = cv2.resize(np.asarray(image, np.float32), (W, H), interpolation=cv2.INTER_AREA)
+        pred = cv2.resize(np.asarray(pred, np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
+        valid = gt > 0
+        error = np.where(valid, np.abs(pred - gt) / np.maximum(gt, 1e-6), 0).astype(np.float32)
+        kernel = np.ones((3, 3), np.uint8)
+        grown_valid = cv2.dilate(valid.astype(np.uint8), kernel) > 0
+        grown_error = cv2.dilate(error, kernel)  # the worst error of a 3x3 neighbourhood shows
+        drawn = (np.clip(image, 0, 1) * 0.5 * 255).astype(np.uint8)
+        drawn[grown_valid] = error_colour(grown_error, grown_valid, vmax=vmax)[grown_valid]
+        out.append(np.concatenate([to_uint8(image), depth_colour(pred), drawn], axis=1))
+    return write_rgb(path, np.concatenate(out, axis=0))
+
+
 def trajectory_plot(path, trajectories: dict[str, np.ndarray], *, title: str = "") -> Path:
     """Writes a top view (x right, z forward: KITTI's ground plane) of named ``[N, 4, 4]``
     camera-to-world trajectories; the first is drawn as the reference."""

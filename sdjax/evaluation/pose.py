@@ -11,9 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from sdjax.geometry.se3 import _matrix_to_quaternion
+from sdjax.geometry.se3 import _matrix_to_quaternion, so3_exp, so3_log
 
 LENGTHS = (100, 200, 300, 400, 500, 600, 700, 800)  # KITTI odometry segment lengths (m)
 ALIGNMENTS = ("sim3", "se3", "none")
@@ -165,6 +166,19 @@ def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str 
     out["frames"] = len(gt)
     out["trajectory"] = pred
     return out
+
+
+def mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
+    """The paper's "Mean Odom." baseline of a ground-truth trajectory ``T_w_c [N, 4, 4]``:
+    ``[N - 1, 4, 4]`` adjacent-pair transforms, each the mean ground-truth pair motion
+    (translation and rotation vector averaged), in float64."""
+    rel = relative_poses(T_w_c)
+    T = np.eye(4)
+    T[:3, 3] = rel[:, :3, 3].mean(0)
+    with jax.enable_x64(True):
+        w = jax.vmap(so3_log)(jnp.asarray(rel[:, :3, :3], jnp.float64)).mean(0)
+        T[:3, :3] = np.asarray(so3_exp(w))
+    return np.repeat(T[None], len(rel), axis=0)
 
 
 def write_kitti(path, T_w_c: np.ndarray) -> Path:

@@ -25,7 +25,8 @@ from tqdm.auto import tqdm
 
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
 from sdjax.data.kitti import (
-    KittiOdometry, KittiRaw, export_gt_depths, read_poses, read_split, read_trajectory, read_tum, trajectory_format,
+    GT_KINDS, KittiOdometry, KittiRaw, export_gt_depths, read_poses, read_split, read_trajectory, read_tum,
+    trajectory_format,
 )
 from sdjax.data.synthetic.dataset import SplitSpec, SyntheticDrive, make_split
 from sdjax.errors import ArgumentError
@@ -102,6 +103,26 @@ def load_gt_depths(gt) -> list[np.ndarray]:
     return maps
 
 
+def gt_kind(gt) -> str:
+    """What a ground-truth file holds: ``"annotated"`` (KITTI's annotated maps) or
+    ``"lidar"`` (projected scans; also every file without a ``kind``, as monodepth2's)."""
+    try:
+        with np.load(gt, allow_pickle=True) as f:
+            kind = str(f["kind"]) if "kind" in f.files else "lidar"
+    except Exception as e:  # noqa: BLE001 - load_gt_depths says what is wrong with the file
+        raise ArgumentError(f"{{gt}}: not a ground-truth .npz ({type(e).__name__}: {e})", gt=gt) from None
+    if kind not in GT_KINDS:
+        raise ArgumentError(f"{{gt}}: `kind` is {kind!r}, expected one of {', '.join(GT_KINDS)}", gt=gt)
+    return kind
+
+
+def protocol(kind: str) -> dict:
+    """The crop and ground-truth cap of monodepth2's ``evaluate_depth.py`` for a kind of
+    ground truth: Garg's crop and 80 m for LiDAR (``eigen``), every annotated pixel
+    (``eigen_benchmark``)."""
+    return {"crop": "garg", "gt_max_depth": None} if kind == "lidar" else {"crop": "none", "gt_max_depth": np.inf}
+
+
 def load_disparities(pred_disps, gts: Sequence[np.ndarray], *, gt="the ground truth") -> list[np.ndarray]:
     """An ``[N, h, w]`` ``.npy`` of disparities (as monodepth2's ``--ext_disp_to_eval``) ->
     ``N`` depth maps, checked against the ``N`` ground-truth maps first: a real numeric
@@ -168,14 +189,14 @@ def _kitti_depth(model, params, config, *, checkpoint, root, split, gt, bar, sho
     gts = load_gt_depths(gt)
     if len(gts) != len(preds):
         raise ArgumentError(f"{{gt}} holds {len(gts)} maps but split {split} has {len(preds)} frames", gt=gt)
-    return dict(preds=preds, gts=gts, images=images, crop="garg", semantics=None, dynamic=None,
+    return dict(preds=preds, gts=gts, images=images, **protocol(gt_kind(gt)), semantics=None, dynamic=None,
                 source={"data": "kitti", "root": str(root), "split": str(split), "gt": str(gt)})
 
 
-def _depth_figure(path, images, preds, gts, *, crop: str, scaling: str) -> str:
+def _depth_figure(path, images, preds, gts, *, crop: str, scaling: str, gt_max_depth=None) -> str:
     """Up to 4 evenly spaced examples, each prediction scaled by its metric's ratio."""
     picks = np.linspace(0, len(gts) - 1, min(4, len(gts))).astype(int)
-    ratios = D.scale_ratios(preds, gts, crop=crop, scaling=scaling)
+    ratios = D.scale_ratios(preds, gts, crop=crop, scaling=scaling, gt_max_depth=gt_max_depth)
     rows = [(images[int(i)], D.resize_to(np.asarray(preds[i], np.float64), gts[i].shape) * ratios[i], gts[i])
             for i in picks]
     return str(depth_strip(path, rows))
@@ -211,7 +232,8 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
                                 "`sdjax kitti export-gt`)", pred_disps=pred_disps, gt=gt)
         gts = load_gt_depths(gt)
         preds = load_disparities(pred_disps, gts, gt=gt)
-        got.update(preds=preds, gts=gts, crop="garg", source={"predictions": str(pred_disps), "gt": str(gt)})
+        got.update(preds=preds, gts=gts, **protocol(gt_kind(gt)),
+                   source={"predictions": str(pred_disps), "gt": str(gt)})
     else:
         _check_data(data)
         model, params, config, step = load_trained(checkpoint)
@@ -223,13 +245,15 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
         got["source"] |= {"checkpoint": str(checkpoint), "step": step}
     preds, gts = got["preds"], got["gts"]
     crop = crop or got["crop"]
+    gt_max = got.get("gt_max_depth")
     results = D.evaluate_depth(preds, gts, crop=crop, scaling=scaling, semantics=got["semantics"],
-                               dynamic=got["dynamic"])
-    results |= {"scaling": scaling, "crop": crop, **got["source"]}
+                               dynamic=got["dynamic"], gt_max_depth=gt_max)
+    results |= {"scaling": scaling, "crop": crop, "gt_cap": "80 m" if gt_max is None else "none", **got["source"]}
     if pred_disps is None:
         results["range"] = D.range_statistics(preds, gts, config.depth.depth_range())
     if figure and got["images"] is not None:
-        results["figure"] = _depth_figure(figure, got["images"], preds, gts, crop=crop, scaling=scaling)
+        results["figure"] = _depth_figure(figure, got["images"], preds, gts, crop=crop, scaling=scaling,
+                                          gt_max_depth=gt_max)
     save_json(json_path, results)
     return results
 

@@ -16,12 +16,9 @@ import platform
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
-from sdjax import geometry as G
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.jobs.evaluate import eval_depth, eval_pose, save_json, synthetic_drives
@@ -65,18 +62,6 @@ def _loss_curve(metrics_path: Path, out: Path) -> Path:
     return out
 
 
-def _mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
-    """The paper's "Mean Odom." baseline: every adjacent pair moves by the mean ground-truth
-    pair motion (translation and rotation vector averaged), in float64."""
-    rel = P.relative_poses(T_w_c)
-    T = np.eye(4)
-    T[:3, 3] = rel[:, :3, 3].mean(0)
-    with jax.enable_x64(True):
-        w = jax.vmap(G.so3_log)(jnp.asarray(rel[:, :3, :3], jnp.float64)).mean(0)
-        T[:3, :3] = np.asarray(G.so3_exp(w))
-    return np.repeat(T[None], len(rel), axis=0)
-
-
 def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150) -> dict:
     """The two trivial baselines of the main job's held-out drives, as ``main_job`` scores them:
     ``{"depth": constant depth (median-scaled), "pose": the "Mean Odom." baseline}``.
@@ -91,7 +76,7 @@ def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_fra
                                 dynamic=[f["dynamic"] for f in frames])
     (drive,) = synthetic_drives(config, drives=1, frames=pose_frames)
     T_gt = drive.world.T_w_c.astype(np.float64)
-    mean_odom = P.evaluate_pose(T_gt, _mean_odometry(T_gt))
+    mean_odom = P.evaluate_pose(T_gt, P.mean_odometry(T_gt))
     mean_odom.pop("trajectory")
     return {"depth": constant, "pose": mean_odom}
 

@@ -91,9 +91,10 @@ def _restore(manager, step: int, like: TrainState) -> tuple[TrainState, dict]:
     return out["state"], out["meta"]
 
 
-def load_trained(checkpoint: str | Path) -> tuple[Model, dict, TrainConfig, int]:
+def load_trained(checkpoint: str | Path, *, step: int | None = None) -> tuple[Model, dict, TrainConfig, int]:
     """The model, parameters, config and step of the newest checkpoint under ``checkpoint``
-    (a training workdir or its ``checkpoints`` folder), for inference.
+    (a training workdir or its ``checkpoints`` folder), for inference; with ``step``, of
+    that step's checkpoint (an error when it is not there).
 
     The config comes from the checkpoint itself, so any architecture restores. A path that
     does not exist, holds no checkpoint, or holds something other than an sdjax run is a
@@ -106,19 +107,24 @@ def load_trained(checkpoint: str | Path) -> tuple[Model, dict, TrainConfig, int]
     manager = ocp.CheckpointManager(directory.resolve(), options=ocp.CheckpointManagerOptions(create=False))
     try:
         steps = sorted(manager.all_steps())
+        if step is not None:
+            if step not in steps:
+                raise ArgumentError(f"{{checkpoint}}: holds no checkpoint of step {step} (it has "
+                                    f"{', '.join(map(str, steps)) or 'none'})", checkpoint=path)
+            steps = [step]
         if not steps:
             raise ArgumentError("{checkpoint}: holds no checkpoint (expected a training workdir or its "
                                 "checkpoints/ folder, as written by `sdjax train`)", checkpoint=path)
         first_error = None
-        for step in reversed(steps):
+        for k in reversed(steps):
             try:
-                model, state, config = _load_step(manager, step, path)
+                model, state, config = _load_step(manager, k, path)
             except ArgumentError as e:
                 first_error = first_error or e
                 continue
             if first_error is not None:
-                warnings.warn(f"{first_error}; using step {step}, the newest checkpoint that restores", stacklevel=2)
-            return model, state.params, config, int(step)
+                warnings.warn(f"{first_error}; using step {k}, the newest checkpoint that restores", stacklevel=2)
+            return model, state.params, config, int(k)
         raise first_error
     finally:
         manager.close()

@@ -10,6 +10,7 @@ Raw (``KittiRaw``)::
 Odometry (``KittiOdometry``)::
 
   <root>/sequences/<NN>/image_2/%06d.png, calib.txt (P0..P3, Tr), semantic_2/%06d.png (ours)
+  <root>/sequences/<NN>/velodyne/%06d.bin
   <root>/poses/<NN>.txt
 
 Both answer ``image_path``, ``semantic_path``, ``frames`` and ``calibration`` for a split
@@ -116,6 +117,10 @@ class KittiOdometry(_Layout):
 
     def image_dir(self, folder: str, side: str) -> Path:
         return self.folder_path(folder) / f"image_{SIDE_CAMERA[side]}"
+
+    def velodyne_path(self, folder: str, frame: int) -> Path:
+        """The scan of a frame (``sequences/NN/velodyne/%06d.bin``, KITTI's odometry Velodyne download)."""
+        return self.folder_path(folder) / "velodyne" / f"{frame:06d}.bin"
 
     @functools.lru_cache(maxsize=None)
     def calibration(self, folder: str, side: str) -> Calibration:

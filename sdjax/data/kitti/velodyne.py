@@ -26,7 +26,6 @@ from tqdm.auto import tqdm
 
 from sdjax.data.kitti.calib import Calibration
 from sdjax.data.io import read_image
-from sdjax.data.kitti.layout import KittiRaw
 from sdjax.visual import depth_overlay, write_rgb
 from sdjax.data.errors import DataError
 
@@ -87,10 +86,10 @@ def generate_depth_map(calib: Calibration, points: np.ndarray, *, image_size: tu
 
 
 def lidar_overlay(layout, folder: str, frame: int, out, *, side: str = "l") -> Path:
-    """Writes the LiDAR scan of one raw frame drawn over its image (``round(u)``, the
+    """Writes the LiDAR scan of one frame (raw or odometry layout) drawn over its image (``round(u)``, the
     camera's z: where each point really falls) as ``out`` (PNG); returns the path."""
-    if not isinstance(layout, KittiRaw):
-        raise ValueError("overlay: the LiDAR picture needs the KITTI raw layout (velodyne_points)")
+    if not hasattr(layout, "velodyne_path"):
+        raise ValueError("overlay: the LiDAR picture needs a KITTI layout with Velodyne scans (raw or odometry)")
     image = read_image(layout.image_path(folder, frame, side))
     calib = layout.calibration(folder, side)
     depth = generate_depth_map(calib, load_velodyne_points(layout.velodyne_path(folder, frame)),
@@ -104,17 +103,34 @@ def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str =
     ``export_gt_depth.py``: ``np.savez_compressed(out, data=...)`` (an object array when the
     sizes differ), plus ``files`` (the split lines) for provenance.
 
-    Uses camera 2 for every line, as monodepth2 does for the Eigen split.
+    Uses camera 2 for every line, as monodepth2 does for the Eigen split. ``layout`` is
+    ``KittiRaw`` or ``KittiOdometry`` (whose ``calib.txt`` gives no image size: the size
+    of the line's image is used).
     """
-    if not isinstance(layout, KittiRaw):
-        raise ValueError("export-gt: LiDAR ground truth needs the KITTI raw layout (velodyne_points)")
+    if not hasattr(layout, "velodyne_path"):
+        raise ValueError("export-gt: LiDAR ground truth needs a KITTI layout with Velodyne scans (raw or odometry)")
     maps = []
     for line in tqdm(lines, desc="export gt", unit="frame", disable=not show_progress):
         velo = layout.velodyne_path(line.folder, line.frame)
         if not velo.is_file():
             raise DataError(velo, f"velodyne scan of split line {line.where} not found")
-        maps.append(generate_depth_map(layout.calibration(line.folder, "l"), load_velodyne_points(velo),
-                                       depth=depth, pixel=pixel))
+        calib = layout.calibration(line.folder, "l")
+        size = calib.image_size or read_image(layout.image_path(line.folder, line.frame, "l")).shape[:2]
+        maps.append(generate_depth_map(calib, load_velodyne_points(velo), image_size=size, depth=depth, pixel=pixel))
+    return save_gt_depths(out, maps, lines, kind="lidar")
+
+
+#: What a ground-truth file holds (its ``kind``): projected LiDAR scans, or KITTI's
+#: annotated maps (``sdjax.data.kitti.annotated``), which are scored without the Garg crop.
+GT_KINDS = ("lidar", "annotated")
+
+
+def save_gt_depths(out, maps, lines, *, kind: str) -> Path:
+    """``np.savez_compressed(out, data=..., files=..., kind=...)``: the maps in the split's
+    order (an object array when their sizes differ, as monodepth2's), the split lines for
+    provenance, and ``kind`` (``GT_KINDS``). Returns the path written (``.npz`` added)."""
+    if kind not in GT_KINDS:
+        raise ValueError(f"save_gt_depths: kind must be one of {GT_KINDS}, got {kind!r}")
     if len({m.shape for m in maps}) == 1:
         data = np.stack(maps)
     else:
@@ -124,5 +140,6 @@ def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str =
     if out.suffix != ".npz":  # numpy would append it anyway: say the name it really writes
         out = out.with_name(out.name + ".npz")
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out, data=data, files=np.array([f"{l.folder} {l.frame} {l.side}" for l in lines]))
+    np.savez_compressed(out, data=data, files=np.array([f"{l.folder} {l.frame} {l.side}" for l in lines]),
+                        kind=np.array(kind))
     return out

@@ -1,0 +1,84 @@
+"""experiments/real_clips.py: the order of its runs, its table (statistics, baseline counts,
+which cells are test-time adaptation and which cross-clip), its clock and its argument
+errors, on finished results (the training itself is ``sdjax.train``'s, tested there)."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "real_clips.py"
+
+
+@pytest.fixture(scope="module")
+def rc():
+    spec = importlib.util.spec_from_file_location("real_clips", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class _Clip:
+    def __init__(self, poses):
+        self.poses = poses
+
+    def has_poses(self):
+        return self.poses
+
+
+CLIPS = {"a": _Clip(False), "b": _Clip(True)}
+
+
+def test_runs_in_order_fits_first_then_sim_then_fine_tunes(rc):
+    names = [n for n, *_ in rc.run_names(["a", "b"], [0, 1], ["scratch", "sim", "fromsim"])]
+    assert names == ["fit_a_scratch_s0", "fit_b_scratch_s0", "fit_a_scratch_s1", "fit_b_scratch_s1", "sim_s0",
+                     "sim_s1", "fit_a_fromsim_s0", "fit_b_fromsim_s0", "fit_a_fromsim_s1", "fit_b_fromsim_s1"]
+    # A fine-tune needs its sim-to-real run, so asking for it alone trains that too.
+    assert [n for n, *_ in rc.run_names(["a"], [0], ["fromsim"])] == ["sim_s0", "fit_a_fromsim_s0"]
+
+
+def test_train_minutes_add_up_the_logged_intervals(rc, tmp_path):
+    log = tmp_path / "metrics.jsonl"
+    log.write_text("".join(json.dumps(r) + "\n" for r in
+                           ({"step": 10, "steps_per_s": 0.5}, {"step": 20, "steps_per_s": 2.0},
+                            {"step": 25, "steps_per_s": 1.0})))
+    assert rc.train_minutes(log) == pytest.approx({10: 20 / 60, 20: 25 / 60, 25: 30 / 60})
+
+
+def _result(a, b, ate):
+    final = {"a": {"abs_rel": a, "a1": 1 - a}, "b": {"abs_rel": b, "a1": 1 - b},
+             "b_pose": {"ate_5_mean": ate, "ate_3_mean": ate / 2}}
+    return {"final": final, "train_minutes": 5.0}
+
+
+def test_table_statistics_counts_and_protocol_tags(rc):
+    baselines = {"a": {"abs_rel": 0.4, "a1": 0.5}, "b": {"abs_rel": 0.5, "a1": 0.4},
+                 "b_pose": {"ate_5_mean": 0.02, "ate_3_mean": 0.01}}
+    results = {"fit_a_scratch_s0": _result(0.1, 0.45, 0.03), "fit_a_scratch_s1": _result(0.2, 0.55, 0.01),
+               "sim_s0": _result(0.5, 0.6, 0.05)}
+    text, rows = rc.table(results, baselines, CLIPS, [0, 1])
+    lines = text.splitlines()
+    assert lines[2].startswith("| constant depth / Mean Odom. (baselines) | - | 0.400 | 0.500 |")
+    fit = next(line for line in lines if line.startswith("| fit to a, from scratch"))
+    # Mean ± sample std over the two seeds, and the seeds better than the baseline.
+    assert "| 0.150 ± 0.071, 2/2 (TTA) |" in fit and "| 0.500 ± 0.071, 1/2 (cross) |" in fit
+    assert "| 0.850 ± 0.071, 2/2 (TTA) |" in fit  # a1 of clip a: higher is better
+    assert "| 0.020 ± 0.014, 1/2 (cross) |" in fit  # clip b's poses, fitted on a
+    assert rows["scratch_a"]["a/abs_rel"]["values"] == [0.1, 0.2] and rows["scratch_a"]["train_minutes_mean"] == 5
+    sim = next(line for line in lines if line.startswith("| sim-to-real"))
+    assert "| 1 |" in sim and "TTA" not in sim and "cross" not in sim
+    assert not any(line.startswith("| fit to b") for line in lines)  # no finished run: no row
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--fit-steps", "10"], "--fit-steps: expected at least 100"),
+    (["--seeds", "1", "1"], "--seeds: expected distinct seeds"),
+    (["--data", "/nowhere"], "--data: /nowhere: no such folder"),
+])
+def test_bad_arguments_are_refused_before_anything_runs(tmp_path, args, message):
+    run = subprocess.run([sys.executable, str(SCRIPT), "--workdir", str(tmp_path / "w"), *args], capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 2 and message in run.stderr and not (tmp_path / "w").exists()
