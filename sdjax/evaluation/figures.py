@@ -11,6 +11,14 @@ from matplotlib.figure import Figure
 from sdjax.visual import depth_colour, error_colour, to_uint8, write_rgb
 
 
+def _at_gt_size(image, pred, gt):
+    """The image and prediction resized to the ground truth's size, and where it is known."""
+    H, W = gt.shape
+    image = cv2.resize(np.asarray(image, np.float32), (W, H), interpolation=cv2.INTER_AREA)
+    pred = cv2.resize(np.asarray(pred, np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
+    return image, pred, gt > 0
+
+
 def depth_strip(path, rows) -> Path:
     """Writes a PNG with one row per example: image | prediction | ground truth | abs-rel error.
 
@@ -21,10 +29,7 @@ def depth_strip(path, rows) -> Path:
     """
     out = []
     for image, pred, gt in rows:
-        H, W = gt.shape
-        image = cv2.resize(np.asarray(image, np.float32), (W, H), interpolation=cv2.INTER_AREA)
-        pred = cv2.resize(np.asarray(pred, np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
-        valid = gt > 0
+        image, pred, valid = _at_gt_size(image, pred, gt)
         if valid.mean() < 0.2:  # sparse LiDAR: grow each point to 3x3 so it can be seen
             grown = cv2.dilate(np.where(valid, gt, 0).astype(np.float32), np.ones((3, 3), np.uint8))
             gt, valid = grown, grown > 0
@@ -45,10 +50,7 @@ def lidar_error_strip(path, rows, *, vmax: float = 0.3) -> Path:
     """
     out = []
     for image, pred, gt in rows:
-        H, W = gt.shape
-        image = cv2.resize(np.asarray(image, np.float32), (W, H), interpolation=cv2.INTER_AREA)
-        pred = cv2.resize(np.asarray(pred, np.float32), (W, H), interpolation=cv2.INTER_NEAREST)
-        valid = gt > 0
+        image, pred, valid = _at_gt_size(image, pred, gt)
         error = np.where(valid, np.abs(pred - gt) / np.maximum(gt, 1e-6), 0).astype(np.float32)
         kernel = np.ones((3, 3), np.uint8)
         grown_valid = cv2.dilate(valid.astype(np.uint8), kernel) > 0

@@ -2,22 +2,19 @@
 baseline counts, on finished runs (no training here: the main job itself is tested in
 tests/test_cli.py)."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "demo_seeds.py"
+from tests.experiments.scripts import load_script
+
 
 
 @pytest.fixture(scope="module")
 def demo_seeds():
-    spec = importlib.util.spec_from_file_location("demo_seeds", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("demo_seeds")
 
 
 def _finished_run(folder: Path, abs_rel: float, ate_5: float) -> None:

@@ -2,23 +2,20 @@
 which cells are test-time adaptation and which cross-clip), its clock and its argument
 errors, on finished results (the training itself is ``sdjax.train``'s, tested there)."""
 
-import importlib.util
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "real_clips.py"
+from tests.experiments.scripts import EXPERIMENTS, load_script
+
+SCRIPT = EXPERIMENTS / "real_clips.py"
 
 
 @pytest.fixture(scope="module")
 def rc():
-    spec = importlib.util.spec_from_file_location("real_clips", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("real_clips")
 
 
 class _Clip:

@@ -4,11 +4,9 @@ clear errors on shapes that differ."""
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sdjax.models import DepthNetConfig
 from sdjax.models.model import init_model, predict_disparities
 from sdjax.models.warm_start import transfer
 from tests.train.tiny import TINY
