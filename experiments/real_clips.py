@@ -52,15 +52,17 @@ CURVE_EVERY = 100
 
 
 def run_names(clips, seeds, kinds) -> list[tuple[str, str, str | None, int]]:
-    """``(name, kind, clip or None, seed)`` in the order they run: fits from scratch first
-    (they make the fit and cross-clip rows), then sim-to-real, then the fine-tunes."""
+    """``(name, kind, clip or None, seed)`` in the order they run: seed by seed, so a run
+    cut short leaves every row with the same seeds; within a seed the fits from scratch,
+    then sim-to-real, then the fine-tunes from it."""
     out = []
-    if "scratch" in kinds:
-        out += [(f"fit_{c}_scratch_s{s}", "scratch", c, s) for s in seeds for c in clips]
-    if "sim" in kinds or "fromsim" in kinds:
-        out += [(f"sim_s{s}", "sim", None, s) for s in seeds]
-    if "fromsim" in kinds:
-        out += [(f"fit_{c}_fromsim_s{s}", "fromsim", c, s) for s in seeds for c in clips]
+    for s in seeds:
+        if "scratch" in kinds:
+            out += [(f"fit_{c}_scratch_s{s}", "scratch", c, s) for c in clips]
+        if "sim" in kinds or "fromsim" in kinds:
+            out.append((f"sim_s{s}", "sim", None, s))
+        if "fromsim" in kinds:
+            out += [(f"fit_{c}_fromsim_s{s}", "fromsim", c, s) for c in clips]
     return out
 
 

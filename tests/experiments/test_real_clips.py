@@ -29,10 +29,10 @@ class _Clip:
 CLIPS = {"a": _Clip(False), "b": _Clip(True)}
 
 
-def test_runs_in_order_fits_first_then_sim_then_fine_tunes(rc):
+def test_runs_seed_by_seed_fits_then_sim_then_fine_tunes(rc):
     names = [n for n, *_ in rc.run_names(["a", "b"], [0, 1], ["scratch", "sim", "fromsim"])]
-    assert names == ["fit_a_scratch_s0", "fit_b_scratch_s0", "fit_a_scratch_s1", "fit_b_scratch_s1", "sim_s0",
-                     "sim_s1", "fit_a_fromsim_s0", "fit_b_fromsim_s0", "fit_a_fromsim_s1", "fit_b_fromsim_s1"]
+    assert names == ["fit_a_scratch_s0", "fit_b_scratch_s0", "sim_s0", "fit_a_fromsim_s0", "fit_b_fromsim_s0",
+                     "fit_a_scratch_s1", "fit_b_scratch_s1", "sim_s1", "fit_a_fromsim_s1", "fit_b_fromsim_s1"]
     # A fine-tune needs its sim-to-real run, so asking for it alone trains that too.
     assert [n for n, *_ in rc.run_names(["a"], [0], ["fromsim"])] == ["sim_s0", "fit_a_fromsim_s0"]
 
