@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -189,6 +190,17 @@ def curve_figure(path: Path, results: dict, baselines: dict, clips: dict, seeds)
     return path
 
 
+def publish(target: Path, workdir: Path, seed: int) -> None:
+    """Copies ``real_clips.md``, ``real_clips.json`` and the figures of the runs of ``seed``
+    (and of the baselines and the learning curve) into ``target``."""
+    target.mkdir(parents=True, exist_ok=True)
+    for name in ("real_clips.md", "real_clips.json"):
+        shutil.copy(workdir / name, target / name)
+    for fig in sorted((workdir / "figures").glob("*.png")):
+        if fig.stem.startswith(("constant_", "learning_curve")) or f"_s{seed}_" in fig.stem:
+            shutil.copy(fig, target / fig.name)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--workdir", default="runs/real_clips", help="output folder (default: %(default)s)")
@@ -200,6 +212,8 @@ def main(argv=None) -> int:
     p.add_argument("--width", type=int, default=208, help="training width (default: %(default)s)")
     p.add_argument("--only", nargs="+", choices=KINDS, default=list(KINDS),
                    help="run kinds to train and score (default: all; the table shows every finished run)")
+    p.add_argument("--publish", metavar="DIR", help="also copy the table, the numbers (real_clips.json) and the "
+                   "figures of the first seed's runs into DIR (the README's are in docs/real_clips/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
     if argv is None:  # a command, not a test: huge pages for XLA's buffers (sdjax.hostmem), as `sdjax train`
@@ -241,7 +255,12 @@ def main(argv=None) -> int:
     curve_figure(figures / "learning_curve.png", results, baselines, clips, args.seeds)
     (workdir / "real_clips.json").write_text(json.dumps({"rows": rows, "baselines": baselines, "runs": results},
                                                         indent=2))
+    minutes = [r["train_minutes"] for r in results.values() if r.get("train_minutes") is not None]
+    text += (f"\n\nTraining: {len(minutes)} runs, {sum(minutes):.0f} min in all "
+             f"({args.fit_steps} steps a fit, {args.sim_steps} a sim-to-real run, {args.height}x{args.width}).")
     (workdir / "real_clips.md").write_text(text + "\n")
+    if args.publish:
+        publish(Path(args.publish), workdir, args.seeds[0])
     print(text)
     print(f"\nwall time of this invocation: {(time.perf_counter() - t0) / 60:.1f} min; wrote {workdir}/real_clips.md")
     return 0

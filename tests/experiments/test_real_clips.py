@@ -79,3 +79,17 @@ def test_bad_arguments_are_refused_before_anything_runs(tmp_path, args, message)
     run = subprocess.run([sys.executable, str(SCRIPT), "--workdir", str(tmp_path / "w"), *args], capture_output=True,
                          text=True, timeout=120)
     assert run.returncode == 2 and message in run.stderr and not (tmp_path / "w").exists()
+
+
+def test_publish_copies_the_table_numbers_and_the_first_seeds_figures(rc, tmp_path):
+    work = tmp_path / "work"
+    (work / "figures").mkdir(parents=True)
+    for name in ("real_clips.md", "real_clips.json"):
+        (work / name).write_text(name)
+    for fig in ("constant_a", "learning_curve", "sim_s0_a", "fit_a_scratch_s0_trajectory", "sim_s1_a",
+                "fit_a_scratch_s10_a"):
+        (work / "figures" / f"{fig}.png").write_bytes(b"png")
+    rc.publish(tmp_path / "docs", work, 0)
+    assert sorted(p.name for p in (tmp_path / "docs").iterdir()) == [
+        "constant_a.png", "fit_a_scratch_s0_trajectory.png", "learning_curve.png", "real_clips.json",
+        "real_clips.md", "sim_s0_a.png"]
