@@ -20,6 +20,7 @@ Scoring follows the paper's protocols on what the clip has:
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,11 @@ class Clip:
     folder: str
 
     def open(self):
+        """The clip's KITTI layout (one per clip: its folder listings and calibration are read once)."""
+        return self._layout
+
+    @functools.cached_property
+    def _layout(self):
         return open_layout(self.root, self.layout)
 
     def frames(self) -> list[int]:
@@ -108,7 +114,7 @@ def ground_truth(clip: Clip, cache) -> list[np.ndarray]:
     cache = Path(cache)
     frames = clip.lidar_frames()
     if not frames:
-        raise DataError(clip.root / clip.folder if clip.layout == "raw" else clip.open().folder_path(clip.folder),
+        raise DataError(clip.open().folder_path(clip.folder),
                         f"clip {clip.name}: no frame has both an image and a Velodyne scan; depth cannot be scored")
     if cache.is_file():
         with np.load(cache, allow_pickle=True) as f:
