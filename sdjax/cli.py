@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import Callable
@@ -20,6 +21,7 @@ from sdjax.data.kitti import (
 )
 from sdjax.data.synthetic.export import export
 from sdjax.errors import ArgumentError
+from sdjax.outputs import claim_file
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.jobs import (
@@ -86,6 +88,19 @@ def _progress(p: argparse.ArgumentParser, what: str = "no progress bar") -> None
     p.add_argument("--no-progress", action="store_true", help=what)
 
 
+#: The output rule (``sdjax.outputs``), in every writing command's help.
+OUTPUT_RULE = ("Output files: a command writes only files it owns. Each folder it writes into keeps a manifest "
+               "(.sdjax-outputs.json) of what sdjax wrote there; a file it would replace that sdjax did not write is "
+               "refused before anything is computed (--force replaces it), and it never writes into an input folder "
+               "or over an input file.")
+
+
+def _force(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true",
+                   help="replace output files that sdjax did not write (never an input): see 'Output files' below")
+    p.epilog = OUTPUT_RULE
+
+
 def _config_args(p: argparse.ArgumentParser, *, required: bool, default: str | None = None) -> None:
     p.add_argument("--config", required=required, default=default,
                    help=f"a config name ({', '.join(available_configs())}: sdjax/configs/) or a path to a .py file"
@@ -99,13 +114,13 @@ def _config_args(p: argparse.ArgumentParser, *, required: bool, default: str | N
 def _demo(args: argparse.Namespace) -> int:
     config = load_config(args.config, args.set)
     report = main_job(args.workdir, config, depth_drives=args.depth_drives, depth_frames=args.depth_frames,
-                      pose_frames=args.pose_frames, show_progress=not args.no_progress)
+                      pose_frames=args.pose_frames, show_progress=not args.no_progress, force=args.force)
     print(f"\nreport: {report}")
     return 0
 
 
 def _geometry_demo(args: argparse.Namespace) -> int:
-    summary = run_geometry_demo(args.workdir, height=args.height, width=args.width)
+    summary = run_geometry_demo(args.workdir, height=args.height, width=args.width, force=args.force)
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.workdir}/geometry_demo.png and {args.workdir}/geometry_demo.json")
     return 0
@@ -116,7 +131,7 @@ def _synth_export(args: argparse.Namespace) -> int:
         raise SystemExit(f"sdjax synth export: argument --frames: a drive needs at least 3 frames, got {args.frames}")
     summary = export(args.out, drives=args.drives, frames=args.frames, height=args.height, width=args.width,
                      seed=args.seed, lidar=not args.no_lidar, odometry=not args.no_odometry,
-                     semantic_noise=args.semantic_noise, trajectory=args.trajectory)
+                     semantic_noise=args.semantic_noise, trajectory=args.trajectory, force=args.force)
     print(f"wrote {len(summary['raw'])} drives under {args.out} (raw layout"
           f"{', odometry layout' if summary['odometry'] else ''}); split files:")
     for name, path in summary["splits"].items():
@@ -133,7 +148,7 @@ def _train(args: argparse.Namespace) -> int:
             raise SystemExit(f"sdjax train: argument --local-processes: chooses the cluster itself; drop {cluster[0]}")
         argv = ["train", "--config", args.config, "--workdir", args.workdir, "--join-timeout", str(args.join_timeout),
                 *[a for kv in args.set for a in ("--set", kv)], *(["--no-progress"] if args.no_progress else []),
-                *(["--init-from", args.init_from] if args.init_from else [])]
+                *(["--init-from", args.init_from] if args.init_from else []), *(["--force"] if args.force else [])]
         try:
             rc = launch_local(argv, args.local_processes, log_dir=Path(args.workdir) / "logs")
             if rc == 130:
@@ -147,10 +162,10 @@ def _train(args: argparse.Namespace) -> int:
         last = run_training(config, args.workdir, distributed=args.distributed, coordinator=args.coordinator,
                             num_processes=args.num_processes, process_id=args.process_id,
                             join_timeout=args.join_timeout, show_progress=not args.no_progress,
-                            init_from=args.init_from)
+                            init_from=args.init_from, force=args.force)
     except Interrupted as e:
         print(f"sdjax train: {e}", file=sys.stderr)
-        return 130
+        return e.exit_code
     except NonFiniteError as e:
         print(f"sdjax train: stopped: {e}. The last good checkpoint is kept in {args.workdir}/checkpoints.",
               file=sys.stderr)
@@ -171,34 +186,35 @@ def _kitti_export_gt(args: argparse.Namespace) -> int:
             raise SystemExit("sdjax kitti export-gt: annotated ground truth needs --annotated (KITTI's "
                              "data_depth_annotated folder) or --root (a raw folder holding them, monodepth2's layout)")
         out = export_annotated_depths(lines, args.out, annotated=args.annotated, raw=args.root,
-                                      show_progress=not args.no_progress)
+                                      show_progress=not args.no_progress, force=args.force)
         where = args.annotated or args.root
         print(f"wrote {len(lines)} annotated ground-truth depth maps (from {where}) to {out}")
         return 0
     if args.root is None:
         raise SystemExit("sdjax kitti export-gt: LiDAR ground truth needs --root (the KITTI raw folder)")
     out = export_gt_depths(KittiRaw(args.root), lines, args.out, depth=args.depth, pixel=args.pixel,
-                           show_progress=not args.no_progress)
+                           show_progress=not args.no_progress, force=args.force)
     print(f"wrote {len(lines)} ground-truth depth maps to {out}")
     return 0
 
 
 def _kitti_overlay(args: argparse.Namespace) -> int:
-    out = lidar_overlay(KittiRaw(args.root), args.drive, args.frame, args.out, side=args.side)
+    out = lidar_overlay(KittiRaw(args.root), args.drive, args.frame, args.out, side=args.side, force=args.force)
     print(f"wrote {out}")
     return 0
 
 
 def _kitti_convert_labels(args: argparse.Namespace) -> int:
-    written = convert_labels(args.input, args.out, show_progress=not args.no_progress)
+    written = convert_labels(args.input, args.out, show_progress=not args.no_progress, force=args.force)
     print(f"wrote {len(written)} trainId maps under {args.out}")
     return 0
 
 
 def _eval_depth(args: argparse.Namespace) -> int:
+    json_out = _json_output(args, args.gt, args.pred_disps)
     r = eval_depth(args.checkpoint, data=args.data, root=args.root, split=args.split, gt=args.gt,
                    pred_disps=args.pred_disps, drives=args.drives, frames=args.frames, scaling=args.scaling,
-                   crop=args.crop, figure=args.figure, show_progress=not args.no_progress)
+                   crop=args.crop, figure=args.figure, show_progress=not args.no_progress, force=args.force)
     print(D.format_table({"depth": r}, title=f"{r['images']} images, {r['scaling']} scaling, crop {r['crop']}"))
     if "dynamic" in r:
         print(f"\nmoving-object pixels ({r['dynamic']['pixels']}):")
@@ -206,33 +222,40 @@ def _eval_depth(args: argparse.Namespace) -> int:
     if r.get("per_class"):
         print("\nper class:")
         print(D.format_table(r["per_class"]))
-    _write_json(args.json, r)
+    _write_json(json_out, args.json, r)
     return 0
 
 
 def _eval_pose(args: argparse.Namespace) -> int:
+    json_out = _json_output(args, args.pred, args.gt)
     r = eval_pose(args.checkpoint, data=args.data, root=args.root, sequences=args.sequences, pred=args.pred,
                   gt=args.gt, drives=args.drives, frames=args.frames, out_dir=args.out,
-                  show_progress=not args.no_progress)
+                  show_progress=not args.no_progress, force=args.force)
     print(P.format_table(r["sequences"]))
     short = [name for name, s in r["sequences"].items() if not np.isfinite(s["t_err"])]
     if short:
         print(f"\nt_err and r_err are undefined (nan) for {', '.join(short)}: KITTI's errors need a trajectory of at "
               "least 100 m")
-    _write_json(args.json, r)
+    _write_json(json_out, args.json, r)
     return 0
 
 
-def _write_json(path, results: dict) -> None:
+def _json_output(args: argparse.Namespace, *inputs):
+    """``--json``'s file claimed before anything is computed (``sdjax.outputs``)."""
+    return args.json and claim_file(args.json, arg="json_path", command=f"eval {args.eval_command}",
+                                    force=args.force, keep=inputs)
+
+
+def _write_json(outputs, path, results: dict) -> None:
     """After the tables are printed, so a JSON path that cannot be written loses nothing."""
     if path:
-        save_json(path, results)
+        save_json(path, results, outputs=outputs)
         print(f"\nwrote {path}")
 
 
 def _predict(args: argparse.Namespace) -> int:
     written = predict_files(args.checkpoint, args.inputs, args.out, semantics=args.semantics,
-                            show_progress=not args.no_progress)
+                            show_progress=not args.no_progress, force=args.force)
     print(f"wrote {len(written)} depth maps (.npy and .png) to {args.out}")
     return 0
 
@@ -257,6 +280,7 @@ def _add_demo(sub) -> None:
     p.add_argument("--pose-frames", type=_int_at_least(5), default=d["pose_frames"],
                    help="frames of the held-out pose drive (default: %(default)s, about 1 m per frame)")
     _progress(p, "no progress bars")
+    _force(p)
     p.set_defaults(func=_demo)
 
 
@@ -271,6 +295,7 @@ def _add_geometry_demo(sub) -> None:
     p.add_argument("--workdir", default="runs/geometry_demo", help="output folder (default: runs/geometry_demo)")
     p.add_argument("--height", type=_image_size, default=d["height"], help="image height (default: %(default)s)")
     p.add_argument("--width", type=_image_size, default=d["width"], help="image width (default: %(default)s)")
+    _force(p)
     p.set_defaults(func=_geometry_demo)
 
 
@@ -298,6 +323,7 @@ def _add_synth(sub) -> None:
                    help="strength of segmentation-like label noise, 0 = exact labels (default: %(default)s)")
     p.add_argument("--no-lidar", action="store_true", help="skip the velodyne_points scans")
     p.add_argument("--no-odometry", action="store_true", help="skip the odometry layout")
+    _force(p)
     p.set_defaults(func=_synth_export)
 
 
@@ -329,6 +355,7 @@ def _add_kitti(sub) -> None:
     p.add_argument("--pixel", choices=("kitti", "centre"), default=d["pixel"],
                    help="kitti: round(u) - 1 as monodepth2 (default); centre: round(u)")
     _progress(p)
+    _force(p)
     p.set_defaults(func=_kitti_export_gt)
     p = kitti_sub.add_parser(
         "overlay",
@@ -341,6 +368,7 @@ def _add_kitti(sub) -> None:
     p.add_argument("--frame", type=int, required=True, help="frame number")
     p.add_argument("--side", choices=("l", "r"), default="l", help="l: camera 2 (default), r: camera 3")
     p.add_argument("--out", required=True, help="output PNG")
+    _force(p)
     p.set_defaults(func=_kitti_overlay)
     p = kitti_sub.add_parser(
         "convert-labels",
@@ -351,6 +379,7 @@ def _add_kitti(sub) -> None:
     p.add_argument("--input", required=True, help="folder of labelId PNGs")
     p.add_argument("--out", required=True, help="output folder (not the input folder)")
     _progress(p)
+    _force(p)
     p.set_defaults(func=_kitti_convert_labels)
 
 
@@ -382,6 +411,7 @@ def _add_eval(sub) -> None:
     p.add_argument("--figure", help="write a comparison strip (image | prediction | ground truth | error) here")
     p.add_argument("--json", help="write the metrics here")
     _progress(p)
+    _force(p)
     p.set_defaults(func=_eval_depth)
     d = _defaults(eval_pose)
     p = ev_sub.add_parser(
@@ -406,6 +436,7 @@ def _add_eval(sub) -> None:
     p.add_argument("--out", help="write trajectories (KITTI and TUM formats) and a top-view plot here")
     p.add_argument("--json", help="write the metrics here")
     _progress(p)
+    _force(p)
     p.set_defaults(func=_eval_pose)
 
 
@@ -421,6 +452,7 @@ def _add_predict(sub) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--semantics", help="folder of trainId PNGs named like the images (dual-encoder models)")
     _progress(p)
+    _force(p)
     p.set_defaults(func=_predict)
 
 
@@ -456,6 +488,7 @@ def _add_train(sub) -> None:
     g.add_argument("--local-processes", type=_count, metavar="N",
                    help="start N processes of this command on this machine (loopback, one CPU device each; "
                    "processes 1..N-1 log to WORKDIR/logs/) and wait for them")
+    _force(p)
     p.set_defaults(func=_train)
 
 
@@ -482,8 +515,15 @@ def main(argv: list[str] | None = None, *, restart: bool = False) -> int:
     args = parser.parse_args(argv)
     if restart:
         hostmem.reexec()
+    previous = _terminate_as_interrupt()
     try:
         return args.func(args)
+    except Terminated:
+        print(f"sdjax {args.command}: stopped by SIGTERM; files it had finished are kept", file=sys.stderr)
+        return 143
+    except KeyboardInterrupt:
+        print(f"sdjax {args.command}: interrupted; files it had finished are kept", file=sys.stderr)
+        return 130
     except ArgumentError as e:  # the library's argument names, told as flags
         parser.exit(2, f"sdjax: error: {e.render({n: _flag(n) for n in e.arguments})}\n")
     except ValueError as e:  # bad values the library rejects (configs, data), with its message
@@ -491,6 +531,25 @@ def main(argv: list[str] | None = None, *, restart: bool = False) -> int:
     except OSError as e:  # a folder not writable, a full disk, a path that is a file: say which
         where = f"{e.filename}: " if e.filename else ""
         parser.exit(1, f"sdjax: error: {where}{e.strerror or e}\n")
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside training (which handles it itself, like Ctrl-C): the command stops
+    as it would on Ctrl-C, with the shell's code 143."""
+
+
+def _terminate_as_interrupt():
+    """SIGTERM raises ``Terminated``; returns the handler it replaced (None off the main thread)."""
+    def handler(signum, frame):
+        raise Terminated
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:
+        return None
 
 
 if __name__ == "__main__":

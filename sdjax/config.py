@@ -12,11 +12,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import importlib.util
+import traceback
 import typing
 from pathlib import Path
 
 from sdjax.losses.objective import ObjectiveConfig
 from sdjax.models.depth_net import MIN_SIZE, DepthNetConfig
+from sdjax.semantics import NUM_CLASSES
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 #: The values of ``data.semantics``.
@@ -145,6 +147,11 @@ class TrainConfig:
         for name in ("pose_width", "pose_translation_scale", "pose_rotation_scale"):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise ValueError(f"config {name}: must be positive and finite, got {getattr(self, name)}")
+        if self.data.semantics != "none" and self.depth.semantic_encoder and self.depth.num_classes != NUM_CLASSES:
+            # A label outside 0..num_classes-1 one-hot encodes as all zeros: the encoder
+            # would silently see no class for it.
+            raise ValueError(f"config depth.num_classes: the semantic maps hold Cityscapes trainIds 0..{NUM_CLASSES - 1}"
+                             f" ({NUM_CLASSES} classes, 255 = ignore), got {self.depth.num_classes}")
         if self.data.semantics == "none":
             # Frozen, so the map-free consequences are set here, once, for every reader of
             # the config (the step, the checkpoint's copy, inference).
@@ -222,7 +229,15 @@ def load_config(name_or_file: str, assignments: list[str] = ()) -> TrainConfig:
         raise ValueError(f"config {name_or_file!r}: no such config file ({path}); available: {', '.join(available_configs())}")
     spec = importlib.util.spec_from_file_location(f"sdjax_config_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except SyntaxError as e:
+        raise ValueError(f"config {path}, line {e.lineno}: syntax error: {e.msg}") from None
+    except Exception as e:  # noqa: BLE001 - a config file's own error, told at its line (not as a traceback)
+        here = path.resolve()
+        lines = [f.lineno for f in traceback.extract_tb(e.__traceback__) if Path(f.filename).resolve() == here]
+        at = f", line {lines[-1]}" if lines else ""
+        raise ValueError(f"config {path}{at}: {type(e).__name__}: {e}") from None
     config = getattr(module, "config", None)
     if not isinstance(config, TrainConfig):
         raise ValueError(f"config {path}: the file must define `config = TrainConfig(...)`")

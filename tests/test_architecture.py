@@ -14,17 +14,18 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "sdjax"
 
-GROUND = {"_checks", "_native", "errors", "hostmem", "semantics", "visual"}
+GROUND = {"_checks", "_native", "errors", "hostmem", "outputs", "semantics", "visual"}
 #: What each top-level part of sdjax may import (besides itself): the floors of docs/architecture.md.
 ALLOWED = {
     "_checks": set(), "_native": set(), "errors": set(), "hostmem": set(), "semantics": set(), "visual": set(),
+    "outputs": {"errors"},
     "geometry": {"_checks"},
     "sampling": {"_checks"},
     "losses": {"_checks", "_native", "geometry", "sampling", "semantics"},
     "models": {"_checks", "_native", "errors", "geometry", "semantics"},
     "data": GROUND | {"geometry"},
     "evaluation": GROUND | {"geometry"},
-    "config": {"losses", "models"},
+    "config": {"losses", "models", "semantics"},
     "configs": {"config", "losses", "models"},
     "train": GROUND | {"geometry", "sampling", "losses", "models", "data", "config"},
     "jobs": GROUND | {"geometry", "sampling", "losses", "models", "data", "config", "evaluation", "train"},

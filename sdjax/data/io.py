@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sdjax.data.errors import DataError
+from sdjax.data.errors import DataError, missing
 from sdjax.semantics import IGNORE, NUM_CLASSES
 
 
@@ -15,7 +15,7 @@ def read_image(path) -> np.ndarray:
     """An 8-bit colour image file -> ``[H, W, 3]`` float32 RGB in [0, 1]."""
     path = Path(path)
     if not path.is_file():
-        raise DataError(path, "image not found")
+        raise missing(path, "image")
     data = path.read_bytes()
     # libjpeg decodes a truncated JPEG with a grey bottom and only a warning on stderr.
     if path.suffix.lower() in (".jpg", ".jpeg") and data.rstrip(b"\x00")[-2:] != b"\xff\xd9":
@@ -43,7 +43,7 @@ def read_labels(path, shape: tuple[int, int] | None = None) -> np.ndarray:
     """A single-channel 8-bit PNG of trainIds -> ``[H, W]`` int32, checked (see ``check_labels``)."""
     path = Path(path)
     if not path.is_file():
-        raise DataError(path, "semantic label map not found")
+        raise missing(path, "semantic label map")
     labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if labels is None:
         raise DataError(path, "not a readable label map (corrupt or truncated?)")

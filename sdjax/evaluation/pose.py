@@ -140,6 +140,10 @@ def translation_angles(gt_rel: np.ndarray, pred_rel: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+#: The fewest poses a trajectory is scored on: one snippet of the paper's 5-frame ATE.
+MIN_POSES = 5
+
+
 def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str = "sim3") -> dict:
     """All the pose numbers of one sequence from the predicted adjacent-pair transforms.
 
@@ -153,6 +157,12 @@ def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str 
     if len(pred_rel) != len(gt) - 1:
         raise ValueError(f"evaluate_pose: {len(pred_rel)} predicted pair poses for {len(gt)} ground-truth poses "
                          f"(expected {len(gt) - 1}: one per adjacent pair)")
+    if len(gt) < MIN_POSES:
+        raise ValueError(f"evaluate_pose: {len(gt)} poses; at least {MIN_POSES} are needed (one 5-frame snippet)")
+    path_length = float(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1).sum())
+    if path_length < 1e-6:
+        raise ValueError(f"evaluate_pose: the ground truth does not move (path length {path_length:.2g} m over "
+                         f"{len(gt)} poses); a scale-aligned ATE is 0 for any prediction there, so it scores nothing")
     gt_rel = relative_poses(gt)
     out = {}
     for n in (5, 3):

@@ -30,6 +30,7 @@ from sdjax.data.kitti import (
 )
 from sdjax.data.synthetic.dataset import SplitSpec, SyntheticDrive, make_split
 from sdjax.errors import ArgumentError
+from sdjax.outputs import Outputs, claim_file
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.evaluation.figures import depth_strip, trajectory_plot
@@ -69,14 +70,32 @@ def _check_data(data: str) -> None:
         raise ArgumentError(f"{{data}}: expected one of {', '.join(map(repr, DATA))}", data=repr(data))
 
 
-def save_json(path, results: dict) -> None:
-    """Writes ``results`` as JSON to ``path`` (folders made); nothing when ``path`` is falsy."""
+def _finite_or_null(value):
+    """``value`` with every non-finite float as ``None``: JSON has no NaN (``null`` means
+    undefined, e.g. KITTI's t_err on a trajectory shorter than 100 m)."""
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_null(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def save_json(path, results: dict, *, outputs: Outputs | None = None) -> None:
+    """Writes ``results`` as strict JSON to ``path`` (folders made; non-finite numbers as
+    ``null``) and records it in ``outputs`` (``sdjax.outputs.claim_file``'s); nothing when
+    ``path`` is falsy."""
     if path:
         try:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
-            Path(path).write_text(json.dumps(results, indent=2))
+            Path(path).write_text(json.dumps(_finite_or_null(results), indent=2, allow_nan=False))
         except OSError as e:
             raise OSError(e.errno, f"could not write the results ({e.strerror}: {e.filename})", str(path)) from None
+        if outputs is not None:
+            outputs.record(Path(path).name)
 
 
 def load_gt_depths(gt) -> list[np.ndarray]:
@@ -171,7 +190,8 @@ def _synthetic_depth(model, params, config, *, drives, frames, bar, **_) -> dict
                 source={"data": "synthetic test drives", "drives": drives, "frames": frames})
 
 
-def _kitti_depth(model, params, config, *, checkpoint, root, split, gt, bar, show_progress, **_) -> dict:
+def _kitti_depth(model, params, config, *, checkpoint, root, split, gt, bar, show_progress, force,
+                 **_) -> dict:
     if not root:
         raise ArgumentError("data='kitti' needs {root:name} (the KITTI raw folder)", root=None)
     raw = KittiRaw(root, semantic_pattern=config.data.semantic_pattern or None)
@@ -185,7 +205,9 @@ def _kitti_depth(model, params, config, *, checkpoint, root, split, gt, bar, sho
     preds = list(predict_depths(model, params, images, sem_maps, progress=bar))
     if gt is None:
         gt = Path(checkpoint) / f"gt_depths_{Path(str(split)).stem}.npz"
+        out = claim_file(gt, arg="checkpoint", command="eval depth", force=force)
         export_gt_depths(raw, lines, gt, show_progress=show_progress)
+        out.record(gt.name)
     gts = load_gt_depths(gt)
     if len(gts) != len(preds):
         raise ArgumentError(f"{{gt}} holds {len(gts)} maps but split {split} has {len(preds)} frames", gt=gt)
@@ -204,7 +226,7 @@ def _depth_figure(path, images, preds, gts, *, crop: str, scaling: str, gt_max_d
 
 def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: str = "eigen", gt=None,
                pred_disps=None, drives: int = 2, frames: int = 24, scaling: str = "median", crop: str | None = None,
-               figure=None, json_path=None, show_progress: bool = True) -> dict:
+               figure=None, json_path=None, show_progress: bool = True, force: bool = False) -> dict:
     """Depth metrics of a checkpoint (or of precomputed disparities); see the module docstring.
 
     Args:
@@ -216,7 +238,10 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
       drives, frames: synthetic test drives and frames per drive.
       scaling, crop: as ``sdjax.evaluation.evaluate_depth`` (crop default: garg for KITTI,
         none for synthetic).
-      figure: write a comparison strip here; json_path: write the results here.
+      figure: write a comparison strip here (a checkpoint's: precomputed disparities have
+        no images); json_path: write the results here (strict JSON, ``null`` for nan).
+      force: replace a ``figure`` or ``json_path`` that sdjax did not write
+        (``sdjax.outputs``).
 
     Returns:
       ``evaluate_depth``'s dict plus the source, the scaling and crop, and (for a
@@ -225,6 +250,13 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
     if (checkpoint is None) == (pred_disps is None):
         raise ArgumentError("give {checkpoint:name}, or {pred_disps:name} with {gt:name}", checkpoint=checkpoint,
                             pred_disps=pred_disps, gt=gt)
+    if figure and pred_disps is not None:
+        raise ArgumentError("{figure:name} draws the images beside their predictions, and {pred_disps:name} has "
+                            "no images: drop {figure:name}, or score the checkpoint", figure=figure,
+                            pred_disps=pred_disps)
+    inputs = [gt, pred_disps]
+    figure_out = figure and claim_file(figure, arg="figure", command="eval depth", force=force, keep=inputs)
+    json_out = json_path and claim_file(json_path, arg="json_path", command="eval depth", force=force, keep=inputs)
     got = dict(semantics=None, dynamic=None, images=None)
     if pred_disps is not None:
         if gt is None:
@@ -240,21 +272,29 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
         bar = tqdm(desc="predict depth", unit="image", disable=not show_progress)
         gather = {"synthetic": _synthetic_depth, "kitti": _kitti_depth}[data]
         got = gather(model, params, config, checkpoint=checkpoint, root=root, split=split, gt=gt, drives=drives,
-                     frames=frames, bar=bar, show_progress=show_progress)
+                     frames=frames, bar=bar, show_progress=show_progress, force=force)
         bar.close()
         got["source"] |= {"checkpoint": str(checkpoint), "step": step}
     preds, gts = got["preds"], got["gts"]
     crop = crop or got["crop"]
     gt_max = got.get("gt_max_depth")
-    results = D.evaluate_depth(preds, gts, crop=crop, scaling=scaling, semantics=got["semantics"],
-                               dynamic=got["dynamic"], gt_max_depth=gt_max)
+    try:
+        results = D.evaluate_depth(preds, gts, crop=crop, scaling=scaling, semantics=got["semantics"],
+                                   dynamic=got["dynamic"], gt_max_depth=gt_max)
+    except ValueError as e:  # e.g. a map with no valid pixel: told in the ground truth's name
+        gt_file = got["source"].get("gt")
+        if gt_file is None:
+            raise
+        raise ArgumentError(f"{{gt}}: {str(e).removeprefix('evaluate_depth: ')} (crop {crop!r})",
+                            gt=gt_file) from None
     results |= {"scaling": scaling, "crop": crop, "gt_cap": "80 m" if gt_max is None else "none", **got["source"]}
     if pred_disps is None:
         results["range"] = D.range_statistics(preds, gts, config.depth.depth_range())
     if figure and got["images"] is not None:
         results["figure"] = _depth_figure(figure, got["images"], preds, gts, crop=crop, scaling=scaling,
                                           gt_max_depth=gt_max)
-    save_json(json_path, results)
+        figure_out.record(Path(figure).name)
+    save_json(json_path, results, outputs=json_out or None)
     return results
 
 
@@ -288,6 +328,9 @@ def _kitti_poses(model, params, config, *, root, sequences, show_progress, **_) 
     return runs
 
 
+#: What ``eval pose`` writes per sequence under ``out_dir``: ``<name><suffix>``.
+TRAJECTORY_FILES = ("_pred.txt", "_pred_tum.txt", "_gt.txt", "_gt_tum.txt", "_trajectory.png")
+
 #: The largest time difference at which a TUM pose matches a ground-truth one (evo's default).
 TUM_MAX_DIFF_S = 0.01
 
@@ -317,18 +360,19 @@ def _file_poses(pred, gt) -> tuple[np.ndarray, np.ndarray]:
         if frames[-1] >= len(T_gt):
             raise ArgumentError(f"{{pred}} names frame {frames[-1]} but {{gt}} has {len(T_gt)} poses",
                                 pred=pred, gt=gt)
-        if len(frames) < 3:
-            raise ArgumentError(f"{{pred}}: {len(frames)} poses; at least 3 are needed", pred=pred)
         T_gt = T_gt[frames]
     if len(T_pred) != len(T_gt):
         raise ArgumentError(f"{{pred}} has {len(T_pred)} poses but {{gt}} has {len(T_gt)}; one pose per frame "
                             "in both", pred=pred, gt=gt)
+    if len(T_pred) < P.MIN_POSES:
+        raise ArgumentError(f"{{pred}}: {len(T_pred)} poses; at least {P.MIN_POSES} are needed (one 5-frame "
+                            "snippet)", pred=pred)
     return T_gt, T_pred
 
 
 def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences: Sequence[int] = (9, 10), pred=None,
               gt=None, drives: int = 1, frames: int = 150, out_dir=None, json_path=None,
-              show_progress: bool = True) -> dict:
+              show_progress: bool = True, force: bool = False) -> dict:
     """Pose metrics per sequence: a checkpoint's predictions, or a trajectory file ``pred``
     against a ground-truth file ``gt``. Writes trajectories in KITTI and TUM formats and a
     top-view plot under ``out_dir`` when given.
@@ -338,7 +382,9 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
     ``gt``'s frames); or TUM's 8 (``timestamp tx ty tz qx qy qz qw``, with ``gt`` in TUM
     format too: each pose is matched to the ground truth's nearest timestamp, within
     ``TUM_MAX_DIFF_S``). With ``data="kitti"`` the ground truth is camera 2's trajectory
-    (``KittiOdometry.trajectory``).
+    (``KittiOdometry.trajectory``). ``force`` replaces files under ``out_dir`` (or a
+    ``json_path``) that sdjax did not write (``sdjax.outputs``); at least ``MIN_POSES``
+    poses per sequence, and a ground truth that moves.
 
     Returns:
       ``{"sequences": {name: evaluate_pose's dict}, ...source}`` and, at the top level,
@@ -347,10 +393,17 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
     if (checkpoint is None) == (pred is None):
         raise ArgumentError("give {checkpoint:name}, or {pred:name} with {gt:name}", checkpoint=checkpoint,
                             pred=pred, gt=gt)
+    if pred is not None and gt is None:
+        raise ArgumentError("{pred:name} needs {gt:name} (the ground-truth poses)", pred=pred, gt=gt)
+    names = ([Path(pred).stem] if pred is not None else [f"synthetic_{k + 1}" for k in range(drives)]
+             if data == "synthetic" else [f"{int(s):02d}" for s in sequences])
+    outputs = None
+    if out_dir:
+        outputs = Outputs(out_dir, arg="out_dir", command="eval pose", force=force)
+        outputs.claim([f"{n}{suffix}" for n in names for suffix in TRAJECTORY_FILES])
+    json_out = json_path and claim_file(json_path, arg="json_path", command="eval pose", force=force,
+                                        keep=[pred, gt])
     if pred is not None:
-        if gt is None:
-            raise ArgumentError("{pred:name} needs {gt:name} (the ground-truth poses)", pred=pred,
-                                gt=gt)
         T_gt, T_pred = _file_poses(pred, gt)
         runs = {Path(pred).stem: (T_gt, P.relative_poses(T_pred))}
         source = {"predictions": str(pred), "gt": str(gt)}
@@ -365,7 +418,11 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
         source |= {"checkpoint": str(checkpoint), "step": step}
     results: dict = {"sequences": {}, **source}
     for name, (T_gt, pairs) in runs.items():
-        r = P.evaluate_pose(T_gt, pairs)
+        try:
+            r = P.evaluate_pose(T_gt, pairs)
+        except ValueError as e:
+            where = "{gt}" if pred is not None else f"{name}'s ground truth"
+            raise ArgumentError(f"{where}: {str(e).removeprefix('evaluate_pose: ')}", gt=gt) from None
         trajectory = r.pop("trajectory")
         if out_dir:
             out = Path(out_dir)
@@ -376,9 +433,10 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
             r["figure"] = str(trajectory_plot(out / f"{name}_trajectory.png",
                                               {"ground truth": T_gt, "prediction (Sim(3)-aligned)": trajectory},
                                               title=f"{name}: ATE {r['ate_rmse']:.2f} m"))
+            outputs.record(*(f"{name}{suffix}" for suffix in TRAJECTORY_FILES))
         results["sequences"][name] = r
     # The headline numbers (the JSON's top level): the mean over sequences.
     for key in ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean"):
         results[key] = float(np.mean([r[key] for r in results["sequences"].values()]))
-    save_json(json_path, results)
+    save_json(json_path, results, outputs=json_out or None)
     return results

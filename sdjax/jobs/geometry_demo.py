@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 from sdjax import geometry as G
 from sdjax import sampling
 from sdjax.data.analytic import make_analytic_scene
+from sdjax.outputs import Outputs
 
 
 @jax.jit
@@ -26,7 +27,11 @@ def _warp(source, source_labels, depth_tgt, T_src_tgt, K):
     return warped, labels, valid & in_bounds
 
 
-def run_geometry_demo(workdir: str | Path, *, height: int = 96, width: int = 320) -> dict:
+#: What the demo writes in its workdir.
+FILES = ("geometry_demo.png", "geometry_demo.json")
+
+
+def run_geometry_demo(workdir: str | Path, *, height: int = 96, width: int = 320, force: bool = False) -> dict:
     """Warps frames t-1 and t+1 into t, writes a figure and a JSON summary to ``workdir``.
 
     Returns:
@@ -35,7 +40,8 @@ def run_geometry_demo(workdir: str | Path, *, height: int = 96, width: int = 320
       static pixels whose warped label matches.
     """
     workdir = Path(workdir)
-    workdir.mkdir(parents=True, exist_ok=True)
+    outputs = Outputs(workdir, arg="workdir", command="geometry-demo", force=force)
+    outputs.claim(FILES)
     scene = make_analytic_scene(height=height, width=width)
     target, static = scene.images[1], ~scene.dynamic[1]
     summary, rows = {}, []
@@ -55,6 +61,7 @@ def run_geometry_demo(workdir: str | Path, *, height: int = 96, width: int = 320
         rows.append((name, scene.images[src], warped, err_plain, err_warped))
     _figure(workdir / "geometry_demo.png", target, rows)
     (workdir / "geometry_demo.json").write_text(json.dumps(summary, indent=2))
+    outputs.record(*FILES)
     return summary
 
 

@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 from sdjax.data.errors import DataError
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
 from sdjax.errors import ArgumentError
+from sdjax.outputs import Outputs
 from sdjax.evaluation.depth import resize_to
 from sdjax.models import predict_depths
 from sdjax.train.checkpoint import load_trained
@@ -90,7 +91,8 @@ class _Video:
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
 
 
-def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 4, show_progress: bool = True) -> list[Path]:
+def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 4, show_progress: bool = True,
+                  force: bool = False) -> list[Path]:
     """Writes the depth of every input frame under ``out``; returns the ``.npy`` paths.
 
     Args:
@@ -99,7 +101,16 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
       out: the output folder.
       semantics: a folder of trainId PNGs named like the images (dual-encoder models).
       batch_size: images per network call.
+      force: replace files under ``out`` that sdjax did not write. Never allowed, whatever
+        ``force``: ``out`` an input folder (``sdjax.outputs``). Both are checked before
+        anything is predicted.
     """
+    frames = list(_frames(inputs))
+    _check_unique_names(frames)
+    # Never into an input folder (a folder given or one inside it, the folder of an image or
+    # video given, the semantic maps): outputs there would be read back as inputs, or replace them.
+    outputs = Outputs(out, arg="out", command="predict", force=force, inputs=[*inputs, semantics])
+    outputs.claim([f"{name}_depth{ext}" for name, _, _ in frames for ext in (".npy", ".png")])
     model, params, config, _ = load_trained(checkpoint)
     needs_semantics = config.depth.semantic_encoder
     if needs_semantics and semantics is None:
@@ -107,12 +118,7 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                             "pass {semantics:name} DIR (a trainId PNG per image, same file name; for a video "
                             "%06d.png per frame), or use a checkpoint trained with depth.semantic_encoder=false",
                             checkpoint=checkpoint, semantics=None)
-    frames = list(_frames(inputs))
-    _check_unique_names(frames)
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ArgumentError("{out}: exists and is not a folder", out=out)
-    out.mkdir(parents=True, exist_ok=True)
     video = _Video()
     written = []
     bar = tqdm(total=len(frames), desc="predict", unit="image", disable=not show_progress)
@@ -136,6 +142,7 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
             np.save(out / f"{name}_depth.npy", d)
             write_rgb(out / f"{name}_depth.png", depth_colour(d))
             written.append(out / f"{name}_depth.npy")
+        outputs.record(*(f"{name}_depth{ext}" for name, _, _ in chunk for ext in (".npy", ".png")))
         bar.update(len(chunk))
     bar.close()
     return written

@@ -22,7 +22,9 @@ from matplotlib.figure import Figure
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.jobs.evaluate import eval_depth, eval_pose, save_json, synthetic_drives
+from sdjax.outputs import Outputs
 from sdjax.train import train
+from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
 
 
 def _loss_curve(metrics_path: Path, out: Path) -> Path:
@@ -81,12 +83,22 @@ def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_fra
     return {"depth": constant, "pose": mean_odom}
 
 
+#: What the main job writes in its workdir besides the training run's files.
+REPORT_FILES = ("report.md", "eval_depth.json", "eval_pose.json", "baselines.json")
+REPORT_FOLDERS = ("figures",)
+
+
 def main_job(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
-             show_progress: bool = True) -> Path:
-    """Runs the whole job; returns the path of ``report.md``."""
+             show_progress: bool = True, force: bool = False) -> Path:
+    """Runs the whole job; returns the path of ``report.md``. Before training, the workdir
+    is checked for files of the report that sdjax did not write (``sdjax.outputs``; replaced
+    only with ``force``)."""
     workdir = Path(workdir)
+    outputs = Outputs(workdir, arg="workdir", command="demo", force=force)
+    outputs.claim(REPORT_FILES + WORKDIR_FILES, folders=REPORT_FOLDERS + WORKDIR_FOLDERS)
+    outputs.record(*REPORT_FILES, *REPORT_FOLDERS)
     t0 = time.perf_counter()
-    last = train(config, workdir, show_progress=show_progress)
+    last = train(config, workdir, show_progress=show_progress, force=force)
     train_s = time.perf_counter() - t0
     figures = workdir / "figures"
     depth = eval_depth(workdir, drives=depth_drives, frames=depth_frames, figure=figures / "depth.png",

@@ -94,7 +94,8 @@ def join_cluster(*, coordinator: str | None = None, num_processes: int | None = 
 
 def run_training(config: TrainConfig, workdir: str | Path, *, distributed: bool = False,
                  coordinator: str | None = None, num_processes: int | None = None, process_id: int | None = None,
-                 join_timeout: float = JOIN_TIMEOUT_S, show_progress: bool = True, init_from=None) -> dict:
+                 join_timeout: float = JOIN_TIMEOUT_S, show_progress: bool = True, init_from=None,
+                 force: bool = False) -> dict:
     """Trains (or resumes) ``config`` in ``workdir``; returns the last logged metrics.
     ``init_from``: start a new run from that checkpoint's network weights (``train``).
 
@@ -104,7 +105,8 @@ def run_training(config: TrainConfig, workdir: str | Path, *, distributed: bool 
     if distributed or coordinator is not None or num_processes is not None or process_id is not None:
         join_cluster(coordinator=coordinator, num_processes=num_processes, process_id=process_id,
                      join_timeout=join_timeout)
-    return train(config, workdir, show_progress=show_progress and jax.process_index() == 0, init_from=init_from)
+    return train(config, workdir, show_progress=show_progress and jax.process_index() == 0, init_from=init_from,
+                 force=force)
 
 
 def free_port() -> int:

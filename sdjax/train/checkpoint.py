@@ -50,21 +50,35 @@ class Checkpoints:
     def restore(self, step: int, like: TrainState) -> tuple[TrainState, dict]:
         return _restore(self.manager, step, like)
 
-    def restore_latest(self, like: TrainState) -> tuple[TrainState, dict] | None:
+    def restore_latest(self, like: TrainState, *, check=None) -> tuple[TrainState, dict] | None:
         """The newest checkpoint that restores; older ones are tried if it is damaged.
 
-        A damaged checkpoint is moved aside, whole, to ``<directory>.damaged/<step>`` (kept
-        for inspection, out of Orbax's way), so the step it held is saved again when the
-        run redoes it.
+        ``check(saved_config_dict)`` runs on each checkpoint's stored config before its
+        arrays are read: a checkpoint of another config is not damaged, and whatever
+        ``check`` raises (say, a refusal naming the field) goes to the caller with nothing
+        moved. A damaged checkpoint (its config or its arrays unreadable) is moved aside,
+        whole, to ``<directory>.damaged/<step>`` (kept for inspection, out of Orbax's way),
+        so the step it held is saved again when the run redoes it.
         """
         for step in reversed(self.steps()):
             try:
-                return self.restore(step, like)
+                meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+                saved = meta["config"]
             except Exception as e:  # noqa: BLE001 - any failure to read means "damaged"
-                moved = self._move_aside(step)
-                warnings.warn(f"checkpoint {self.directory / str(step)} could not be restored ({type(e).__name__}: "
-                              f"{str(e)[:200]}); moved to {moved}, falling back to an earlier one", stacklevel=2)
+                self._damaged(step, e)
+                continue
+            if check is not None:
+                check(saved)
+            try:
+                return self.restore(step, like)
+            except Exception as e:  # noqa: BLE001
+                self._damaged(step, e)
         return None
+
+    def _damaged(self, step: int, error: Exception) -> None:
+        moved = self._move_aside(step)
+        warnings.warn(f"checkpoint {self.directory / str(step)} could not be restored ({type(error).__name__}: "
+                      f"{str(error)[:200]}); moved to {moved}, falling back to an earlier one", stacklevel=3)
 
     def _move_aside(self, step: int) -> Path:
         aside = self.directory.with_name(self.directory.name + ".damaged")

@@ -46,6 +46,7 @@ from sdjax import hostmem
 from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.errors import ArgumentError
+from sdjax.outputs import Outputs
 from sdjax.train.checkpoint import Checkpoints, load_trained
 from sdjax.models import predict_depths
 from sdjax.losses import native
@@ -57,18 +58,45 @@ from sdjax.visual import depth_colour, to_uint8, write_rgb
 
 
 class Interrupted(KeyboardInterrupt):
-    """Training stopped by SIGINT after saving a checkpoint."""
+    """Training stopped by SIGINT (Ctrl-C) or SIGTERM (schedulers, ``docker stop``), with
+    the workdir left to resume exactly: a checkpoint of the step reached, saved and
+    waited for, or, before the first step, nothing changed. ``exit_code`` is the shell's
+    ``128 + signal`` (130, 143)."""
+
+    def __init__(self, message: str, signum: int = signal.SIGINT):
+        super().__init__(message)
+        self.signum = int(signum)
+        self.exit_code = 128 + self.signum
+
+
+#: The fields that make a run what it is: resuming with any other value is refused.
+IDENTITY = ("depth", "pose_width", "pose_translation_scale", "pose_rotation_scale", "pose_zero_init",
+            "pose_centred_inputs", "batch_size", "height", "width", "seed", "data", "loss")
+
+
+def _first_difference(old, new, key: str):
+    """The first dotted key under which two ``to_dict`` trees differ, with both values."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for k in list(old) + [k for k in new if k not in old]:
+            found = _first_difference(old.get(k), new.get(k), f"{key}.{k}")
+            if found:
+                return found
+        return None
+    return None if old == new else (key, old, new)
 
 
 def _check_resumable(saved: dict, config: TrainConfig, where: Path) -> None:
-    old = from_dict(saved)
-    for name in ("depth", "pose_width", "pose_translation_scale", "pose_rotation_scale", "pose_zero_init",
-                 "pose_centred_inputs", "batch_size", "height", "width", "seed", "data", "loss"):
-        if getattr(old, name) != getattr(config, name):
-            raise ValueError(
-                f"{where}: holds a run with a different `{name}` ({getattr(old, name)!r}); this config has "
-                f"{getattr(config, name)!r}. Use another workdir, or the same config."
-            )
+    """Refuses to resume a checkpoint of another run (a different network, data or loss),
+    naming the first field that differs; called before the checkpoint's arrays are read,
+    so a run of another config is never mistaken for a damaged one."""
+    old, new = to_dict(from_dict(saved)), to_dict(config)
+    for name in IDENTITY:
+        found = _first_difference(old[name], new[name], name)
+        if found:
+            key, was, now = found
+            raise ArgumentError(
+                f"{{workdir}}: holds a run with {key}={was!r}; this config has {key}={now!r}. Resume with the "
+                "run's own config (its config.json), or use another workdir", workdir=where.parent)
 
 
 def _rewrite_metrics(path: Path, upto: int) -> list[dict]:
@@ -163,6 +191,9 @@ def _workdir_lock(workdir: Path):
     checkpoints and logs). The lock is the OS's (``flock``): it ends with the process,
     even after ``kill -9``."""
     path = workdir / ".lock"
+    if path.is_dir():
+        raise ArgumentError(f"{{workdir}}: {path} is a folder, where training keeps its lock file; move it",
+                            workdir=workdir)
     handle = path.open("a+")
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -184,21 +215,40 @@ def _workdir_lock(workdir: Path):
 
 
 @contextlib.contextmanager
-def _sigint_flag():
-    flag = {"stop": False}
+def _stop_signals():
+    """While training: SIGINT and SIGTERM set ``flag["signum"]`` instead of raising, so the
+    loop stops at its next safe point (a step's end) and the model's creation, the restore
+    and XLA's compilation are never torn by a ``KeyboardInterrupt``. A second SIGINT
+    raises at once (someone who presses Ctrl-C twice wants out)."""
+    flag = {"signum": 0}
 
     def handler(signum, frame):
-        flag["stop"] = True
+        if flag["signum"] and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        flag["signum"] = flag["signum"] or signum
 
     try:
-        previous = signal.signal(signal.SIGINT, handler)
-    except ValueError:  # not the main thread: no handler, Ctrl-C is not ours to catch
+        previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: no handler, signals are not ours to catch
         yield flag
         return
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _signal_name(signum: int) -> str:
+    return signal.Signals(signum).name
+
+
+def _stop_before_start(stop: dict, ckpt: Checkpoints, start: int) -> None:
+    """A signal before the first step: nothing to save, the workdir resumes as it was."""
+    if stop["signum"]:
+        ckpt.close()
+        raise Interrupted(f"{_signal_name(stop['signum'])} before training started (at step {start}); the workdir "
+                          "is unchanged", stop["signum"])
 
 
 def _summary_writer(path: Path, *, purge_step: int | None):
@@ -237,31 +287,43 @@ def _warm_start(config: TrainConfig, state, init_from, workdir: Path):
     return state
 
 
+#: What ``train`` writes in its workdir (``sdjax.outputs``: it refuses to replace such a path
+#: that sdjax did not write, or one of the wrong kind, before anything is built).
+WORKDIR_FILES = ("config.json", "metrics.jsonl", "init_from.json", "skipped.json")
+WORKDIR_FOLDERS = ("checkpoints", "images", "tensorboard", "logs")
+
+
 def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = True, source=None,
-          init_from: str | Path | None = None) -> dict:
+          init_from: str | Path | None = None, force: bool = False) -> dict:
     """Trains (or resumes) ``config`` in ``workdir``; returns the last logged metrics.
 
     A run already at ``config.steps`` (or past it) trains nothing and returns its last
     logged metrics with ``"already_done": True``. One run per workdir at a time (a lock).
     ``init_from`` (a training workdir or its ``checkpoints/`` folder) starts a new run from
     that checkpoint's network weights (``sdjax.models.warm_start``); a workdir that holds a
-    checkpoint resumes from its own instead, and says so.
+    checkpoint resumes from its own instead, and says so. The workdir follows
+    ``sdjax.outputs``' rule: a ``metrics.jsonl`` (or any path in ``WORKDIR_FILES`` /
+    ``WORKDIR_FOLDERS``) there that sdjax did not write is refused unless ``force``.
     """
     workdir = Path(workdir)
-    if workdir.exists() and not workdir.is_dir():
-        raise ArgumentError("{workdir}: exists and is not a folder", workdir=workdir)
+    if _primary():  # the workdir's layout and ownership, before anything is built
+        outputs = Outputs(workdir, arg="workdir", command="train", force=force)
+        outputs.claim(WORKDIR_FILES, folders=WORKDIR_FOLDERS)
+        outputs.record(*WORKDIR_FILES, *WORKDIR_FOLDERS)
     workdir.mkdir(parents=True, exist_ok=True)
     lock = _workdir_lock(workdir) if _primary() else contextlib.nullcontext()
-    if config.map_free_changes() and _primary():
-        print(f"sdjax train: {config.map_free_changes()}")
-    if _primary():
-        print(f"sdjax train: convolutions: {describe_impl(config.depth.conv_impl)}; "
-              f"L_ss distance: {native.status(config.loss.ss_impl)}; {hostmem.status()}")
-    with lock:
-        return _train(config, workdir, show_progress=show_progress, source=source, init_from=init_from)
+    with _stop_signals() as stop:  # from here on a signal stops the run at a safe point
+        if config.map_free_changes() and _primary():
+            print(f"sdjax train: {config.map_free_changes()}")
+        if _primary():
+            print(f"sdjax train: convolutions: {describe_impl(config.depth.conv_impl)}; "
+                  f"L_ss distance: {native.status(config.loss.ss_impl)}; {hostmem.status()}", flush=True)
+        with lock:
+            return _train(config, workdir, show_progress=show_progress, source=source, init_from=init_from,
+                          stop=stop)
 
 
-def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, init_from) -> dict:
+def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, init_from, stop: dict) -> dict:
     if init_from is not None and not Path(init_from).exists():  # before anything compiles
         raise ArgumentError("{init_from}: no such directory", init_from=init_from)
     model, fresh = create(config)
@@ -270,9 +332,12 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
     # layout (with several processes, no process could place a host copy afterwards).
     state = replicate(fresh, m)
     ckpt = Checkpoints(workdir / "checkpoints", config)
-    restored = ckpt.restore_latest(state)
+    try:
+        restored = ckpt.restore_latest(state, check=lambda saved: _check_resumable(saved, config, ckpt.directory))
+    except BaseException:
+        ckpt.close()
+        raise
     if restored is not None:
-        _check_resumable(restored[1]["config"], config, ckpt.directory)
         state = restored[0]
         if init_from is not None and _primary():
             print(f"sdjax train: resuming from {ckpt.directory} (step {int(jax.device_get(state.step))}); "
@@ -288,7 +353,9 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
     if start >= config.steps:
         ckpt.close()
         return {**(logged[-1] if logged else {"step": start}), "already_done": True}
+    _stop_before_start(stop, ckpt, start)
     source = source or make_source(config, show_progress=show_progress and primary)
+    _stop_before_start(stop, ckpt, start)
     step_fn = make_train_step(model)
     picture = source.batch(2**40, 1) if primary else None  # a fixed snippet, from a step no run reaches
     writer = _summary_writer(workdir / "tensorboard", purge_step=start + 1 if start else None) if primary else None
@@ -301,7 +368,7 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
     pending = _Pending()
     alone = jax.process_count() == 1
     try:
-        with _sigint_flag() as sigint, (metrics_path.open("a") if primary else contextlib.nullcontext()) as log:
+        with metrics_path.open("a") if primary else contextlib.nullcontext() as log:
             for k, host_batch in batches:
                 state, metrics = step_fn(state, shard_batch(host_batch, m))
                 step = k + 1
@@ -312,10 +379,10 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
                 image_now = step % config.image_every == 0 or step == config.steps
                 save_now = step % config.checkpoint_every == 0
                 # Alone, a SIGINT is acted on at once; with others, at a step all of them look at.
-                if not (log_now or image_now or save_now or (sigint["stop"] and alone)):
+                if not (log_now or image_now or save_now or (stop["signum"] and alone)):
                     continue
                 values = pending.check()  # the one host sync: raises at the first non-finite step
-                stop = sigint["stop"] if alone else _anyone(sigint["stop"]) if log_now else False
+                stopping = bool(stop["signum"]) if alone else _anyone(bool(stop["signum"])) if log_now else False
                 if log_now:
                     now = time.perf_counter()
                     values["steps_per_s"] = n_last / max(now - t_last, 1e-9)
@@ -333,11 +400,13 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
                     _depth_picture(workdir / "images" / f"depth_{step:07d}.png", picture["images"][0, 1], depth)
                 if save_now:
                     ckpt.save(state)
-                if stop:
+                if stopping:
                     if not save_now:  # this step's checkpoint may already be on its way
                         ckpt.save(state, force=True)
-                    ckpt.wait()
-                    raise Interrupted(f"interrupted at step {step}; checkpoint saved in {ckpt.directory}")
+                    ckpt.wait()  # the save in flight finished: the checkpoint is durable
+                    signum = stop["signum"] or signal.SIGINT  # another process's signal stops this one too
+                    raise Interrupted(f"{_signal_name(signum)} at step {step}; checkpoint saved in {ckpt.directory}",
+                                      signum)
         if int(jax.device_get(state.step)) not in ckpt.steps():
             ckpt.save(state, force=True)
     finally:

@@ -109,7 +109,7 @@ def test_predict_bad_inputs(trained, test_frames, tmp_path, capsys):
     bad = tmp_path / "broken.png"
     bad.write_bytes(b"no image here")
     err = _usage_error(["predict", str(bad), "--checkpoint", str(trained), "--semantics", str(folder / "semantics"),
-                        "--out", str(tmp_path)], capsys)
+                        "--out", str(tmp_path / "out")], capsys)
     assert f"{bad}: not a readable image" in err
     # Two folders with the same file names: refused before anything is written.
     twin = tmp_path / "twin"

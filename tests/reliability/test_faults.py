@@ -158,8 +158,9 @@ def test_cli_reports_os_errors_with_the_path(tmp_path, capsys):
         main(["eval", "pose", "--pred", str(tmp_path / "gt.txt"), "--gt", str(tmp_path / "gt.txt"), "--json",
               str(blocker / "pose.json"), "--no-progress"])
     out, err = capsys.readouterr()
-    assert exit_.value.code == 1 and "a_file/pose.json" in err and "Traceback" not in err
-    assert "ATE 5-frame" in out  # the metrics were printed before the JSON failed
+    # Refused before anything is computed: the JSON's folder is a file.
+    assert exit_.value.code == 2 and f"--json {blocker}: exists and is not a folder" in err and "Traceback" not in err
+    assert "ATE 5-frame" not in out
     with pytest.raises(SystemExit) as exit_:
         main(["train", "--config", "synthetic_small", "--workdir", str(blocker), "--no-progress"])
     assert exit_.value.code == 2 and "exists and is not a folder" in capsys.readouterr().err

@@ -185,20 +185,45 @@ def test_cli_reports_bad_config_and_unknown_names(tmp_path):
     assert out.returncode == 2 and "config lr: must be positive" in out.stderr
 
 
-def test_ctrl_c_saves_a_checkpoint_and_exits(tmp_path):
+def _signal_at_line(proc, text, sig, delay=0.0):
+    """Sends ``sig`` to ``proc`` ``delay`` seconds after it prints a line holding ``text``."""
+    for line in proc.stdout:
+        if text in line:
+            time.sleep(delay)
+            proc.send_signal(sig)
+            return
+    raise AssertionError(f"the run ended without printing {text!r}")
+
+
+@pytest.mark.parametrize("moment, sig", [
+    ("before the model is built", signal.SIGTERM),
+    ("while the first step compiles", signal.SIGINT),
+    ("during a checkpoint's save", signal.SIGTERM),
+])
+def test_a_signal_at_any_moment_exits_cleanly_and_the_run_resumes(tmp_path, moment, sig):
     config_file = tmp_path / "tiny.py"
     config_file.write_text(CONFIG_FILE)
-    # A checkpoint every step: Ctrl-C lands on a step whose checkpoint is already being saved.
-    run = subprocess.Popen(_cli(tmp_path / "run", config_file, "--set", "checkpoint_every=1"), cwd=ROOT,
-                           env=dict(os.environ, JAX_ENABLE_X64="0"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
+    env = dict(os.environ, JAX_ENABLE_X64="0")
+    # A checkpoint every step: a signal after a step lands while its checkpoint is being saved.
+    argv = _cli(tmp_path / "run", config_file, "--set", "checkpoint_every=1")
+    run = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "run" / "metrics.jsonl"
-    _signal_after_step(run, log, 2, signal.SIGINT)
-    _, err = run.communicate(timeout=120)
-    assert run.returncode == 130, err[-2000:]
-    assert "interrupted at step" in err and "checkpoint saved" in err
+    if moment == "during a checkpoint's save":
+        _signal_after_step(run, log, 2, sig)
+    else:
+        _signal_at_line(run, "sdjax train: convolutions", sig, delay=0.0 if moment.startswith("before") else 1.5)
+    _, err = run.communicate(timeout=300)
+    name = signal.Signals(sig).name
+    assert run.returncode == 128 + sig, err[-2000:]
+    assert "Traceback" not in err and f"sdjax train: {name} " in err, err[-2000:]
     ckpt = Checkpoints(tmp_path / "run" / "checkpoints", TINY)
     steps = ckpt.steps()
     ckpt.close()
-    last_logged = json.loads(log.read_text().splitlines()[-1])["step"]
-    assert steps and max(steps) == last_logged < 12
+    logged = [json.loads(x)["step"] for x in log.read_text().splitlines()] if log.exists() else []
+    if "before training started" in err:
+        assert not steps and not logged
+    else:
+        assert "checkpoint saved" in err and steps and max(steps) == logged[-1] < 12
+    resumed = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert [json.loads(x)["step"] for x in log.read_text().splitlines()] == list(range(1, 13))

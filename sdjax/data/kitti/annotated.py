@@ -27,7 +27,7 @@ from tqdm.auto import tqdm
 from sdjax.data.errors import DataError
 from sdjax.data.kitti.calib import SIDE_CAMERA
 from sdjax.data.kitti.splits import SplitLine
-from sdjax.data.kitti.velodyne import save_gt_depths
+from sdjax.data.kitti.velodyne import gt_output, save_gt_depths
 
 #: Below the drive folder.
 SUBDIR = Path("proj_depth") / "groundtruth"
@@ -64,9 +64,11 @@ def read_annotated_depth(path) -> np.ndarray:
     return png.astype(np.float32) / 256.0
 
 
-def export_annotated_depths(lines, out, *, annotated=None, raw=None, show_progress: bool = True) -> Path:
+def export_annotated_depths(lines, out, *, annotated=None, raw=None, show_progress: bool = True,
+                            force: bool = False) -> Path:
     """``export_gt_depths`` for the annotated maps: every line's map, in order, saved by
-    ``save_gt_depths`` with ``kind="annotated"``."""
+    ``save_gt_depths`` with ``kind="annotated"`` (``out`` checked first, as there)."""
+    out, outputs = gt_output(out, force=force)
     maps = [read_annotated_depth(annotated_path(line, annotated=annotated, raw=raw))
             for line in tqdm(lines, desc="export gt", unit="frame", disable=not show_progress)]
-    return save_gt_depths(out, maps, lines, kind="annotated")
+    return save_gt_depths(out, maps, lines, kind="annotated", outputs=outputs)

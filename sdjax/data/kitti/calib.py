@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdjax.data.errors import DataError
+from sdjax.data.errors import DataError, missing
 
 #: Camera numbers of the split files' sides: ``l`` is the left colour camera, ``r`` the right.
 SIDE_CAMERA = {"l": 2, "r": 3}
@@ -22,7 +22,7 @@ def read_calib_file(path) -> dict[str, np.ndarray]:
     """
     path = Path(path)
     if not path.is_file():
-        raise DataError(path, "calibration file not found")
+        raise missing(path, "calibration file")
     out: dict[str, np.ndarray] = {}
     for i, raw in enumerate(path.read_text(errors="replace").splitlines(), start=1):
         if not raw.strip():

@@ -9,16 +9,19 @@ from tqdm.auto import tqdm
 
 from sdjax.data.errors import DataError
 from sdjax.errors import ArgumentError
+from sdjax.outputs import Outputs
 from sdjax.semantics import NUM_CLASSES, labelids_to_trainids
 
 
-def convert_labels(input_dir: str | Path, out_dir: str | Path, *, show_progress: bool = True) -> list[Path]:
+def convert_labels(input_dir: str | Path, out_dir: str | Path, *, show_progress: bool = True,
+                   force: bool = False) -> list[Path]:
     """Reads every ``.png`` under ``input_dir`` (Cityscapes labelIds 0..33) and writes the same
     tree under ``out_dir`` with trainIds (0..18, 255 = ignore); returns the written paths.
 
     ``out_dir`` must not be ``input_dir`` or inside it (converting in place would destroy
     the labelIds), and a tree with no value above 18 is refused as trainIds already.
-    Every map is checked before anything is written.
+    Every map is checked before anything is written, and so is ``out_dir``: a map there
+    that sdjax did not write is replaced only with ``force`` (``sdjax.outputs``).
     """
     src, dst = Path(input_dir), Path(out_dir)
     files = sorted(src.rglob("*.png")) if src.is_dir() else []
@@ -44,6 +47,9 @@ def convert_labels(input_dir: str | Path, out_dir: str | Path, *, show_progress:
         raise ArgumentError(f"{{input_dir}}: no value above {NUM_CLASSES - 1} in any of the {len(files)} maps: these "
                             "look like trainIds already (converting them again would scramble the classes)",
                             input_dir=src)
+    outputs = Outputs(dst, arg="out_dir", command="kitti convert-labels", force=force, inputs=[src])
+    names = [path.relative_to(src).as_posix() for path in files]
+    outputs.claim(names)
     written = []
     for path in tqdm(files, desc="convert labels", unit="map", disable=not show_progress):
         train = labelids_to_trainids(cv2.imread(str(path), cv2.IMREAD_UNCHANGED))
@@ -52,4 +58,5 @@ def convert_labels(input_dir: str | Path, out_dir: str | Path, *, show_progress:
         if not cv2.imwrite(str(target), train):
             raise OSError(f"{target}: could not write the trainId map")
         written.append(target)
+    outputs.record(*names)
     return written

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from sdjax.data.kitti.calib import SIDE_CAMERA, Calibration, odometry_calibration, raw_calibration
-from sdjax.data.errors import DataError
+from sdjax.data.errors import DataError, read_text
 
 IMAGE_EXTENSIONS = (".png", ".jpg")
 
@@ -171,12 +171,10 @@ def read_trajectory(path, *, frame_index: bool | None = None) -> tuple[np.ndarra
     same count on every line); True or False requires one. Each rotation is checked.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "pose file not found")
     rows, frames, width = [], [], None
     allowed = {None: (12, 13), False: (12,), True: (13,)}[frame_index]
     expected = " or ".join(f"{n} numbers" for n in allowed)
-    for i, text in enumerate(path.read_text().splitlines(), start=1):
+    for i, text in enumerate(read_text(path, "pose file").splitlines(), start=1):
         if not text.strip():
             continue
         try:
@@ -229,10 +227,8 @@ def read_tum(path) -> tuple[np.ndarray, np.ndarray]:
     ``QUATERNION_TOLERANCE``).
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "pose file not found")
     times, poses = [], []
-    for i, text in enumerate(path.read_text().splitlines(), start=1):
+    for i, text in enumerate(read_text(path, "pose file").splitlines(), start=1):
         if not text.strip() or text.lstrip().startswith("#"):
             continue
         try:
@@ -263,9 +259,7 @@ def trajectory_format(path) -> str:
     """``"tum"`` (8 numbers on the first pose line) or ``"kitti"`` (anything else: the KITTI
     reader then says what it expected)."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "pose file not found")
-    for text in path.read_text().splitlines():
+    for text in read_text(path, "pose file").splitlines():
         if text.strip() and not text.lstrip().startswith("#"):
             return "tum" if len(text.split()) == 8 else "kitti"
     return "kitti"

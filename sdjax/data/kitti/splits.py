@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterable
 
-from sdjax.data.errors import DataError
+from sdjax.data.errors import DataError, read_text
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,7 +93,7 @@ def read_split(name_or_file, part: str = "train") -> list[SplitLine]:
     ``DataError`` naming the file and line."""
     path = split_path(name_or_file, part)
     lines = []
-    for i, text in enumerate(path.read_text().splitlines(), start=1):
+    for i, text in enumerate(read_text(path, "split file").splitlines(), start=1):
         if text.strip():
             lines.append(parse_split_line(text, source=str(path), line=i))
     if not lines:

@@ -27,7 +27,8 @@ from tqdm.auto import tqdm
 from sdjax.data.kitti.calib import Calibration
 from sdjax.data.io import read_image
 from sdjax.visual import depth_overlay, write_rgb
-from sdjax.data.errors import DataError
+from sdjax.data.errors import DataError, missing
+from sdjax.outputs import Outputs, claim_file
 
 DEPTHS = ("lidar_x", "camera_z")
 PIXELS = ("kitti", "centre")
@@ -37,7 +38,7 @@ def load_velodyne_points(path) -> np.ndarray:
     """A KITTI ``.bin`` scan -> ``[N, 4]`` float32 ``x y z reflectance`` (LiDAR frame)."""
     path = Path(path)
     if not path.is_file():
-        raise DataError(path, "velodyne scan not found")
+        raise missing(path, "velodyne scan")
     raw = np.fromfile(path, dtype=np.float32)
     if raw.size == 0:
         raise DataError(path, "empty velodyne scan (0 points): a scan always has points; truncated copy?")
@@ -85,30 +86,35 @@ def generate_depth_map(calib: Calibration, points: np.ndarray, *, image_size: tu
     return out.astype(np.float32)
 
 
-def lidar_overlay(layout, folder: str, frame: int, out, *, side: str = "l") -> Path:
+def lidar_overlay(layout, folder: str, frame: int, out, *, side: str = "l", force: bool = False) -> Path:
     """Writes the LiDAR scan of one frame (raw or odometry layout) drawn over its image (``round(u)``, the
     camera's z: where each point really falls) as ``out`` (PNG); returns the path."""
     if not hasattr(layout, "velodyne_path"):
         raise ValueError("overlay: the LiDAR picture needs a KITTI layout with Velodyne scans (raw or odometry)")
+    outputs = claim_file(out, arg="out", command="kitti overlay", force=force)
     image = read_image(layout.image_path(folder, frame, side))
     calib = layout.calibration(folder, side)
     depth = generate_depth_map(calib, load_velodyne_points(layout.velodyne_path(folder, frame)),
                                image_size=image.shape[:2], depth="camera_z", pixel="centre")
-    return write_rgb(out, depth_overlay(image, depth))
+    written = write_rgb(out, depth_overlay(image, depth))
+    outputs.record(Path(out).name)
+    return written
 
 
 def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str = "kitti",
-                     show_progress: bool = True) -> Path:
+                     show_progress: bool = True, force: bool = False) -> Path:
     """Ground truth for every line of a split, in order, saved like monodepth2's
     ``export_gt_depth.py``: ``np.savez_compressed(out, data=...)`` (an object array when the
     sizes differ), plus ``files`` (the split lines) for provenance.
 
     Uses camera 2 for every line, as monodepth2 does for the Eigen split. ``layout`` is
     ``KittiRaw`` or ``KittiOdometry`` (whose ``calib.txt`` gives no image size: the size
-    of the line's image is used).
+    of the line's image is used). ``out`` follows ``sdjax.outputs``' rule (checked first):
+    a file there that sdjax did not write is replaced only with ``force``.
     """
     if not hasattr(layout, "velodyne_path"):
         raise ValueError("export-gt: LiDAR ground truth needs a KITTI layout with Velodyne scans (raw or odometry)")
+    out, outputs = gt_output(out, force=force)
     maps = []
     for line in tqdm(lines, desc="export gt", unit="frame", disable=not show_progress):
         velo = layout.velodyne_path(line.folder, line.frame)
@@ -117,7 +123,16 @@ def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str =
         calib = layout.calibration(line.folder, "l")
         size = calib.image_size or read_image(layout.image_path(line.folder, line.frame, "l")).shape[:2]
         maps.append(generate_depth_map(calib, load_velodyne_points(velo), image_size=size, depth=depth, pixel=pixel))
-    return save_gt_depths(out, maps, lines, kind="lidar")
+    return save_gt_depths(out, maps, lines, kind="lidar", outputs=outputs)
+
+
+def gt_output(out, *, force: bool = False) -> tuple[Path, Outputs]:
+    """The ``.npz`` path a ground-truth export writes (the suffix added, as numpy would),
+    claimed before anything is computed (``sdjax.outputs.claim_file``)."""
+    out = Path(out)
+    if out.suffix != ".npz":  # numpy would append it anyway: say the name it really writes
+        out = out.with_name(out.name + ".npz")
+    return out, claim_file(out, arg="out", command="kitti export-gt", force=force)
 
 
 #: What a ground-truth file holds (its ``kind``): projected LiDAR scans, or KITTI's
@@ -125,10 +140,11 @@ def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str =
 GT_KINDS = ("lidar", "annotated")
 
 
-def save_gt_depths(out, maps, lines, *, kind: str) -> Path:
+def save_gt_depths(out, maps, lines, *, kind: str, outputs: Outputs | None = None) -> Path:
     """``np.savez_compressed(out, data=..., files=..., kind=...)``: the maps in the split's
     order (an object array when their sizes differ, as monodepth2's), the split lines for
-    provenance, and ``kind`` (``GT_KINDS``). Returns the path written (``.npz`` added)."""
+    provenance, and ``kind`` (``GT_KINDS``). Returns the path written (``.npz`` added),
+    recorded in ``outputs`` (``gt_output``'s) when given."""
     if kind not in GT_KINDS:
         raise ValueError(f"save_gt_depths: kind must be one of {GT_KINDS}, got {kind!r}")
     if len({m.shape for m in maps}) == 1:
@@ -142,4 +158,6 @@ def save_gt_depths(out, maps, lines, *, kind: str) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out, data=data, files=np.array([f"{l.folder} {l.frame} {l.side}" for l in lines]),
                         kind=np.array(kind))
+    if outputs is not None:
+        outputs.record(out.name)
     return out

@@ -32,6 +32,7 @@ from tqdm.auto import tqdm
 
 from sdjax.data.synthetic import renderer as R
 from sdjax.data.synthetic.dataset import SyntheticDrive
+from sdjax.outputs import Outputs
 
 DATE = "2000_01_01"  # a date no real KITTI drive has
 CAM2_BASELINE = 0.06  # camera 2 sits this far left of camera 0 (metres): p_c2 = p_c0 + (0.06, 0, 0)
@@ -197,12 +198,20 @@ def write_splits(out: Path, drive_ids: list[int], length: int) -> dict[str, Path
 
 
 def export(out, *, drives: int, frames: int, height: int, width: int, seed: int, lidar: bool = True,
-           odometry: bool = True, show_progress: bool = True, **drive_kwargs) -> dict:
+           odometry: bool = True, show_progress: bool = True, force: bool = False, **drive_kwargs) -> dict:
     """Exports ``drives`` drives of ``frames`` frames (seeds ``seed, seed + 1, ...``).
+
+    ``out`` follows ``sdjax.outputs``' rule, checked before anything is rendered: its
+    ``2000_01_01/``, ``splits/``, ``sequences/`` and ``poses/`` are replaced only where sdjax
+    wrote them (or with ``force``).
 
     Returns a summary: the drive folders, the sequence folders, and the split files.
     """
     out = Path(out)
+    folders = (DATE, "splits") + (("sequences", "poses") if odometry else ())
+    outputs = Outputs(out, arg="out", command="synth export", force=force)
+    outputs.claim(folders=folders)
+    outputs.record(*folders)
     total = drives * frames * (2 if odometry else 1)
     summary = {"raw": [], "odometry": [], "splits": {}}
     with tqdm(total=total, desc="synth export", unit="frame", disable=not show_progress) as bar:
