@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -50,11 +52,28 @@ class Case:
     names: Callable[[Path], list] = field(default=lambda d: [])  # what the error must mention
     check: Callable[[Path, subprocess.CompletedProcess], str | None] = field(default=lambda d, r: None)
     # check returns None when all is well, "lost: ..." or "wrong: ..." otherwise
+    signal: tuple | None = None  # (signal, text or seconds): sent at a printed line, or after a while
+    code: int | None = None  # the exit status a signalled command must end with
 
 
-def _run(argv, timeout=600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sdjax", *map(str, argv)], capture_output=True, text=True,
-                          timeout=timeout)
+def _run(argv, timeout=600, signal_at=None) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "sdjax", *map(str, argv)]
+    if signal_at is None:
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    sig, when = signal_at  # a line of text to wait for, or seconds
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen = []
+    if isinstance(when, (int, float)):
+        time.sleep(when)
+        proc.send_signal(sig)
+    else:
+        for line in proc.stdout:
+            seen.append(line)
+            if when in line:
+                proc.send_signal(sig)
+                break
+    out, err = proc.communicate(timeout=timeout)
+    return subprocess.CompletedProcess(cmd, proc.returncode, "".join(seen) + out, err)
 
 
 def classify(case: Case, d: Path, run: subprocess.CompletedProcess) -> tuple[str, str]:
@@ -63,6 +82,11 @@ def classify(case: Case, d: Path, run: subprocess.CompletedProcess) -> tuple[str
     verdict = case.check(d, run)
     if verdict and verdict.startswith("lost"):
         return "lost", verdict
+    if case.code is not None:  # a signalled run: its own exit status, a clear last line
+        last = (run.stderr.strip().splitlines() or [""])[-1]
+        if run.returncode != case.code:
+            return "unclear", f"exit {run.returncode}, expected {case.code}: {last[:140]}"
+        return ("silent", verdict) if verdict else ("clear", last[:160])
     if case.expect == "error":
         if run.returncode == 0:
             return "silent", verdict or "exit 0 on bad input"
@@ -312,17 +336,152 @@ def cases(base: Path) -> list[Case]:
              test_scan(root).write_bytes(b""),
              ["kitti", "export-gt", "--root", root, "--split", root / "splits" / "synthetic" / "test_files.txt",
               "--out", d / "gt.npz", "--no-progress"])[1])(copy_data(d)), "error", lambda d: [".bin"]),
+        *second_round(base, copy_run, poses, gt_file, raw_image, data, ckpt),
         Case("help: no literal %%", lambda d: ["eval", "pose", "--help"], "ok",
              check=lambda d, r: "wrong: %% in help" if "%%" in r.stdout else None),
     ]
     return out
 
 
+def second_round(base: Path, copy_run, poses, gt_file, raw_image, data: Path, ckpt: Path) -> list[Case]:
+    """Issue 33's families: resumes of another config, outputs over user files or into
+    inputs, degenerate pose files, flags that cannot act, config files that do not run,
+    signals, paths of the wrong kind."""
+    gt_poses = read_poses(resources.files("sdjax.data.trajectories") / "09.txt")[:130]
+    train_tiny = lambda w, *extra: ["train", *TINY, "--set", "steps=4", *extra, "--workdir", w,  # noqa: E731
+                                    "--no-progress"]
+
+    def unchanged(path: Callable[[Path], Path], text: str):
+        def check(d, r):
+            p = path(d)
+            return None if p.is_file() and p.read_text() == text else f"lost: {p} was replaced"
+        return check
+
+    def resumed_intact(d, r):
+        run = d / "run"
+        if (run / "checkpoints.damaged").exists():
+            return "lost: good checkpoints moved aside as damaged"
+        steps = lambda w: sorted(int(p.name) for p in (w / "checkpoints").iterdir() if p.name.isdigit())  # noqa: E731
+        if steps(run) != steps(ckpt):
+            return f"lost: checkpoints {steps(ckpt)} became {steps(run)}"
+        return None
+
+    def user_files(d, names, text="the user's"):
+        for n in names:
+            (d / n).parent.mkdir(parents=True, exist_ok=True)
+            (d / n).write_text(text)
+        return d
+
+    def image_folder(d):
+        (d / "in").mkdir()
+        shutil.copy(raw_image(data), d / "in" / "a.png")
+        (d / "in" / "a_depth.png").write_text("the user's")
+        return d / "in"
+
+    def config_file(d, text):
+        (d / "c.py").write_text(text)
+        return ["train", "--config", d / "c.py", "--workdir", d / "w"]
+
+    def strict_json(d, r):
+        try:
+            json.loads((d / "r.json").read_text(), parse_constant=lambda t: (_ for _ in ()).throw(ValueError(t)))
+        except (OSError, ValueError) as e:
+            return f"wrong: not strict JSON ({e})"
+        return None
+
+    def resumes(d, r):
+        again = _run(train_tiny(d / "w"))
+        return None if again.returncode == 0 else f"lost: the workdir does not resume ({again.stderr[-200:]})"
+
+    still = np.repeat(np.eye(4)[None], 20, axis=0)
+    return [
+        # lost
+        Case("train: resume with another depth.width", lambda d: (copy_run(d), train_tiny(
+             d / "run", "--set", "depth.width=0.25"))[1], "error", lambda d: ["depth.width"], resumed_intact),
+        Case("train: resume with another data.frames_per_drive", lambda d: (copy_run(d), train_tiny(
+             d / "run", "--set", "data.frames_per_drive=7"))[1], "error", lambda d: ["data.frames_per_drive"],
+             resumed_intact),
+        Case("predict: --out is the input folder", lambda d: ["predict", image_folder(d), "--checkpoint", ckpt,
+             "--semantics", d / "in", "--out", d / "in", "--no-progress"], "error", lambda d: ["--out", "input"],
+             unchanged(lambda d: d / "in" / "a_depth.png", "the user's")),
+        Case("predict: --out holds a user's file of an output's name", lambda d: (image_folder(d), user_files(
+             d, ["out/a_depth.png"]), ["predict", d / "in" / "a.png", "--checkpoint", ckpt, "--semantics", d / "in",
+                                       "--out", d / "out", "--no-progress"])[-1], "error",
+             lambda d: ["a_depth.png", "--force"], unchanged(lambda d: d / "out" / "a_depth.png", "the user's")),
+        Case("demo: workdir of user files", lambda d: (user_files(d, ["w/report.md", "w/figures/loss.png"]),
+             ["demo", "--workdir", d / "w", "--no-progress"])[1], "error", lambda d: ["report.md", "--force"],
+             unchanged(lambda d: d / "w" / "report.md", "the user's")),
+        Case("train: a user's metrics.jsonl", lambda d: (user_files(d, ["w/metrics.jsonl"]), train_tiny(d / "w"))[1],
+             "error", lambda d: ["metrics.jsonl", "--force"], unchanged(lambda d: d / "w" / "metrics.jsonl", "the user's")),
+        Case("export-gt: --out a user's file", lambda d: (user_files(d, ["gt.npz"]), ["kitti", "export-gt", "--root",
+             data, "--split", data / "splits" / "synthetic" / "test_files.txt", "--out", d / "gt.npz",
+             "--no-progress"])[1], "error", lambda d: [d / "gt.npz", "--force"],
+             unchanged(lambda d: d / "gt.npz", "the user's")),
+        Case("eval pose: --out holds a user's file", lambda d: (user_files(d, ["o/pred_pred.txt"]), ["eval", "pose",
+             "--pred", poses(d), "--gt", d / "gt.txt", "--out", d / "o"])[1], "error",
+             lambda d: ["pred_pred.txt", "--force"], unchanged(lambda d: d / "o" / "pred_pred.txt", "the user's")),
+        Case("eval pose: --json a user's file", lambda d: (user_files(d, ["r.json"]), ["eval", "pose", "--pred",
+             poses(d), "--gt", d / "gt.txt", "--json", d / "r.json"])[1], "error", lambda d: [d / "r.json", "--force"],
+             unchanged(lambda d: d / "r.json", "the user's")),
+        Case("synth export: into a folder with a user's splits/", lambda d: (user_files(d, ["x/splits/mine.txt"]),
+             ["synth", "export", "--out", d / "x", "--drives", "1", "--frames", "3", "--height", "32", "--width",
+              "96", "--no-lidar"])[1], "error", lambda d: ["splits", "--force"],
+             unchanged(lambda d: d / "x" / "splits" / "mine.txt", "the user's")),
+        Case("eval pose: --force replaces a user's --json", lambda d: (user_files(d, ["r.json"]), ["eval", "pose",
+             "--pred", poses(d), "--gt", d / "gt.txt", "--json", d / "r.json", "--force"])[1], "ok", check=strict_json),
+        # silently wrong
+        *[Case(f"eval pose: {n} poses", lambda d, n=n: ["eval", "pose", "--pred", poses(d, gt_poses[:n]), "--gt",
+               _save_poses(d / "gt.txt", gt_poses[:n])], "error", lambda d: [d / "pred.txt", "at least 5"])
+          for n in (1, 2, 4)],
+        Case("eval pose: ground truth standing still", lambda d: ["eval", "pose", "--pred", _save_poses(
+             d / "pred.txt", gt_poses[:20]), "--gt", _save_poses(d / "gt.txt", still)], "error",
+             lambda d: [d / "gt.txt", "does not move"]),
+        Case("eval pose: --json of undefined t_err", lambda d: ["eval", "pose", "--pred", _save_poses(
+             d / "p.txt", gt_poses[:40]), "--gt", _save_poses(d / "gt.txt", gt_poses[:40]), "--json", d / "r.json"],
+             "ok", check=strict_json),
+        Case("eval depth: --figure with --pred-disps", lambda d: ["eval", "depth", "--pred-disps",
+             _npy(d, np.full((2, 32, 96), 0.1)), "--gt", gt_file(d), "--figure", d / "f.png"], "error",
+             lambda d: ["--figure", "--pred-disps"]),
+        Case("train: depth.num_classes=3 with 19-class maps", lambda d: train_tiny(d / "w", "--set",
+             "depth.num_classes=3"), "error", lambda d: ["depth.num_classes"]),
+        # tracebacks
+        Case("train: --config with a syntax error", lambda d: config_file(d, "config = TrainConfig(\n"), "error",
+             lambda d: [d / "c.py", "line 1", "syntax"]),
+        Case("train: --config with a NameError", lambda d: config_file(d, "x = 1\nconfig = Foo()\n"), "error",
+             lambda d: [d / "c.py", "line 2", "Foo"]),
+        Case("train: --config with an unknown keyword", lambda d: config_file(
+             d, "from sdjax.config import TrainConfig\nconfig = TrainConfig(stepz=3)\n"), "error",
+             lambda d: [d / "c.py", "line 2", "stepz"]),
+        Case("train: SIGINT before training starts", lambda d: train_tiny(d / "w"), "error", check=resumes,
+             signal=(signal.SIGINT, "sdjax train: convolutions"), code=130),
+        Case("train: SIGTERM before training starts", lambda d: train_tiny(d / "w"), "error", check=resumes,
+             signal=(signal.SIGTERM, "sdjax train: convolutions"), code=143),
+        *[Case(f"eval pose: {signal.Signals(sig).name} after {t:.0f} s", lambda d: ["eval", "pose", "--checkpoint",
+               ckpt, "--frames", "40"], "error", signal=(sig, t), code=128 + sig)
+          for sig, t in ((signal.SIGTERM, 2.0), (signal.SIGTERM, 15.0), (signal.SIGINT, 20.0))],
+        Case("train: checkpoints is a file", lambda d: (user_files(d, ["w/checkpoints"]), train_tiny(d / "w"))[1],
+             "error", lambda d: [d / "w" / "checkpoints", "is a file"]),
+        Case("train: metrics.jsonl is a folder", lambda d: ((d / "w" / "metrics.jsonl").mkdir(parents=True),
+             train_tiny(d / "w"))[1], "error", lambda d: [d / "w" / "metrics.jsonl", "is a folder"]),
+        # unclear
+        Case("eval pose: non-UTF-8 pose file", lambda d: ((d / "p.txt").write_bytes(b"1 0 \xff 0"), ["eval", "pose",
+             "--pred", d / "p.txt", "--gt", poses(d)])[1], "error", lambda d: [d / "p.txt", "UTF-8"]),
+        Case("eval depth: a map with no valid pixel", lambda d: (np.savez(d / "gt.npz", data=np.stack(
+             [np.full((32, 96), 10.0), np.zeros((32, 96))]).astype(np.float32)), ["eval", "depth", "--pred-disps",
+             _npy(d, np.full((2, 32, 96), 0.1)), "--gt", d / "gt.npz"])[1], "error",
+             lambda d: ["--gt", d / "gt.npz", "image 1"]),
+        Case("eval pose: --pred is a folder", lambda d: ((d / "p").mkdir(), ["eval", "pose", "--pred", d / "p",
+             "--gt", poses(d)])[1], "error", lambda d: [d / "p", "is a folder"]),
+        Case("train: workdir a dangling symlink", lambda d: (os.symlink(d / "nowhere", d / "w"), train_tiny(d / "w"))[1],
+             "error", lambda d: [d / "w", "does not exist"]),
+    ]
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--workdir", default="runs/probe", help="scratch folder (emptied first; default: runs/probe)")
     p.add_argument("--json", help="write the cases and counts here")
-    p.add_argument("--only", nargs="+", metavar="TEXT", help="run only the cases whose name contains one of these")
+    p.add_argument("--only", nargs="+", action="extend", metavar="TEXT", help="run only the cases whose name contains one of these")
     args = p.parse_args()
     base = Path(args.workdir).resolve()
     shutil.rmtree(base, ignore_errors=True)
@@ -340,7 +499,7 @@ def main() -> int:
             continue
         d = base / "cases" / f"{i:02d}"
         d.mkdir(parents=True)
-        r = _run(case.argv(d))
+        r = _run(case.argv(d), signal_at=case.signal)
         kind, detail = classify(case, d, r)
         rows.append({"case": case.name, "expect": case.expect, "rc": r.returncode, "outcome": kind, "detail": detail})
         print(f"{kind:9s} rc={r.returncode:<3d} {case.name}: {detail}", flush=True)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import json
+import os
 import signal
 import sys
 from pathlib import Path
@@ -518,12 +519,17 @@ def main(argv: list[str] | None = None, *, restart: bool = False) -> int:
     previous = _terminate_as_interrupt()
     try:
         return args.func(args)
-    except Terminated:
-        print(f"sdjax {args.command}: stopped by SIGTERM; files it had finished are kept", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print(f"sdjax {args.command}: interrupted; files it had finished are kept", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:  # Terminated too
+        code = 143 if isinstance(e, Terminated) else 130
+        print(f"sdjax {args.command}: {'stopped by SIGTERM' if code == 143 else 'interrupted'}; files it had "
+              "finished are kept", file=sys.stderr)
+        if not restart:
+            return code
+        # The signal may have landed inside a JAX computation whose threads are still
+        # running: the interpreter's shutdown would crash under them (SIGSEGV).
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
     except ArgumentError as e:  # the library's argument names, told as flags
         parser.exit(2, f"sdjax: error: {e.render({n: _flag(n) for n in e.arguments})}\n")
     except ValueError as e:  # bad values the library rejects (configs, data), with its message
@@ -542,11 +548,14 @@ class Terminated(KeyboardInterrupt):
 
 
 def _terminate_as_interrupt():
-    """SIGTERM raises ``Terminated``; returns the handler it replaced (None off the main thread)."""
+    """SIGTERM raises ``Terminated`` and SIGINT ``KeyboardInterrupt`` (Python's own, in place
+    of ``sdjax.__main__``'s start-up handler); returns the SIGTERM handler replaced (None off
+    the main thread)."""
     def handler(signum, frame):
         raise Terminated
 
     try:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         return signal.signal(signal.SIGTERM, handler)
     except ValueError:
         return None

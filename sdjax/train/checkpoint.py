@@ -7,6 +7,13 @@ temporary folder and renames it when complete, so a run killed in the middle of 
 leaves no half-written checkpoint behind; one that is damaged after the fact (a missing
 or garbled file) fails to restore, and ``restore_latest`` moves it aside and falls back to
 the one before, with a warning (``load_trained``, read-only, falls back without moving).
+
+When a checkpoint is durable: saves are asynchronous, so the checkpoint of step ``k`` is
+on disk once Orbax has renamed its temporary folder, at the latest when the next save
+starts or the run ends. SIGINT and SIGTERM wait for the save in flight before the process
+exits; ``kill -9`` during a save loses that one checkpoint and the run resumes from the
+one before. A checkpoint of another run's config (``restore_latest``'s ``check``) is
+refused, never taken for damage.
 """
 
 from __future__ import annotations

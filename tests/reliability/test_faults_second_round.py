@@ -4,7 +4,12 @@ traceback, every message naming its file, line or flag."""
 import dataclasses
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -158,3 +163,15 @@ def test_a_class_count_other_than_the_maps_is_refused():
     with pytest.raises(ValueError, match=r"depth.num_classes: the semantic maps hold Cityscapes trainIds 0..18 .* got 3"):
         load_config("synthetic_small", ["depth.num_classes=3"])
     load_config("synthetic_small", ["data.semantics=none", "depth.num_classes=3"])  # no maps: no encoder
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_command_starts_ends_it_with_a_line_and_the_shells_code(tmp_path, sig):
+    proc = subprocess.Popen([sys.executable, "-m", "sdjax", "eval", "pose", "--checkpoint", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).resolve().parents[2])
+    time.sleep(0.5)  # importing JAX
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig, err
+    assert "Traceback" not in err and signal.Signals(sig).name in err
