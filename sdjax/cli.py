@@ -110,6 +110,37 @@ def _config_args(p: argparse.ArgumentParser, *, required: bool, default: str | N
                    help="override a config field, e.g. --set steps=100 --set depth.width=0.5 (repeatable)")
 
 
+def _given(args: argparse.Namespace, flag: str) -> bool:
+    """Whether ``flag`` was on the command line (not just its default)."""
+    return any(a == flag or a.startswith(flag + "=") for a in args.argv)
+
+
+def _refuse_unused(args: argparse.Namespace, flags, why: str) -> None:
+    """Every flag acts or is refused: ``flags`` have no effect here (``why``)."""
+    for flag in flags:
+        if _given(args, flag):
+            raise ArgumentError(f"argument {flag}: has no effect {why}; drop it")
+
+
+def _check_eval_flags(args: argparse.Namespace) -> None:
+    if args.eval_command == "depth":
+        source = ["--data", "--root", "--split", "--drives", "--frames"]
+        if args.pred_disps:
+            _refuse_unused(args, source, "with --pred-disps (the disparities given are scored)")
+        elif args.data == "synthetic":
+            _refuse_unused(args, ["--root", "--split", "--gt"], "with --data synthetic (its own drives and depth)")
+        else:
+            _refuse_unused(args, ["--drives", "--frames"], "with --data kitti (the split's frames)")
+    else:
+        source = ["--data", "--root", "--sequences", "--drives", "--frames"]
+        if args.pred:
+            _refuse_unused(args, source, "with --pred (the trajectory given is scored)")
+        elif args.data == "synthetic":
+            _refuse_unused(args, ["--root", "--sequences", "--gt"], "with --data synthetic (its own drives and poses)")
+        else:
+            _refuse_unused(args, ["--drives", "--frames", "--gt"], "with --data kitti (the sequences' own poses)")
+
+
 # --- commands -------------------------------------------------------------------------
 
 def _demo(args: argparse.Namespace) -> int:
@@ -183,6 +214,10 @@ def _kitti_export_gt(args: argparse.Namespace) -> int:
     source = args.source or ("annotated" if args.annotated or Path(str(args.split)).name == "eigen_benchmark"
                              else "lidar")
     if source == "annotated":
+        _refuse_unused(args, ["--depth", "--pixel"], "on annotated ground truth (KITTI's own maps are read as they are)")
+    else:
+        _refuse_unused(args, ["--annotated"], "with --source lidar")
+    if source == "annotated":
         if args.root is None and args.annotated is None:
             raise SystemExit("sdjax kitti export-gt: annotated ground truth needs --annotated (KITTI's "
                              "data_depth_annotated folder) or --root (a raw folder holding them, monodepth2's layout)")
@@ -212,6 +247,7 @@ def _kitti_convert_labels(args: argparse.Namespace) -> int:
 
 
 def _eval_depth(args: argparse.Namespace) -> int:
+    _check_eval_flags(args)
     json_out = _json_output(args, args.gt, args.pred_disps)
     r = eval_depth(args.checkpoint, data=args.data, root=args.root, split=args.split, gt=args.gt,
                    pred_disps=args.pred_disps, drives=args.drives, frames=args.frames, scaling=args.scaling,
@@ -228,6 +264,7 @@ def _eval_depth(args: argparse.Namespace) -> int:
 
 
 def _eval_pose(args: argparse.Namespace) -> int:
+    _check_eval_flags(args)
     json_out = _json_output(args, args.pred, args.gt)
     r = eval_pose(args.checkpoint, data=args.data, root=args.root, sequences=args.sequences, pred=args.pred,
                   gt=args.gt, drives=args.drives, frames=args.frames, out_dir=args.out,
@@ -514,6 +551,7 @@ def run() -> int:
 def main(argv: list[str] | None = None, *, restart: bool = False) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     if restart:
         hostmem.reexec()
     previous = _terminate_as_interrupt()

@@ -113,6 +113,10 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
     outputs.claim([f"{name}_depth{ext}" for name, _, _ in frames for ext in (".npy", ".png")])
     model, params, config, _ = load_trained(checkpoint)
     needs_semantics = config.depth.semantic_encoder
+    if semantics is not None and not needs_semantics:
+        raise ArgumentError("{semantics:name}: this model has no semantic encoder (trained with "
+                            "depth.semantic_encoder=false or map-free), so the maps would not be used; drop it",
+                            semantics=semantics)
     if needs_semantics and semantics is None:
         raise ArgumentError("{checkpoint}: this model has a semantic encoder and needs a semantic map per image: "
                             "pass {semantics:name} DIR (a trainId PNG per image, same file name; for a video "

@@ -20,8 +20,8 @@ from sdjax.data.errors import DataError
 from sdjax.data.kitti import read_poses
 from sdjax.errors import ArgumentError
 from sdjax.evaluation import write_kitti
-from sdjax.jobs import eval_depth, eval_pose
-from sdjax.train import Checkpoints, train
+from sdjax.jobs import eval_depth, eval_pose, predict_files
+from sdjax.train import Checkpoints, create, train
 from tests.train.tiny import TINY
 
 
@@ -125,6 +125,21 @@ def test_a_figure_that_cannot_be_drawn_is_refused(tmp_path):
         eval_depth(pred_disps=tmp_path / "pred.npy", gt=tmp_path / "gt.npz", figure=tmp_path / "fig.png")
 
 
+@pytest.mark.parametrize("argv, flag", [
+    (["eval", "depth", "--pred-disps", "p.npy", "--gt", "g.npz", "--drives", "3"], "--drives"),
+    (["eval", "depth", "--checkpoint", "w", "--root", "/kitti"], "--root"),
+    (["eval", "depth", "--checkpoint", "w", "--data", "kitti", "--frames", "3"], "--frames"),
+    (["eval", "pose", "--pred", "p.txt", "--gt", "g.txt", "--sequences", "9"], "--sequences"),
+    (["eval", "pose", "--checkpoint", "w", "--gt", "g.txt"], "--gt"),
+    (["kitti", "export-gt", "--annotated", "a", "--split", "eigen_benchmark", "--out", "g.npz", "--pixel=centre"],
+     "--pixel"),
+])
+def test_every_flag_acts_or_is_refused(tmp_path, capsys, monkeypatch, argv, flag):
+    monkeypatch.chdir(tmp_path)
+    err = _usage_error(argv, capsys)
+    assert f"argument {flag}: has no effect" in err and not list(tmp_path.iterdir())
+
+
 # --- tracebacks and unclear messages --------------------------------------------------------------
 
 @pytest.mark.parametrize("text, match", [
@@ -175,3 +190,16 @@ def test_a_signal_while_the_command_starts_ends_it_with_a_line_and_the_shells_co
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + sig, err
     assert "Traceback" not in err and signal.Signals(sig).name in err
+
+
+def test_semantic_maps_for_a_model_without_a_semantic_encoder_are_refused(tmp_path):
+    rgb_only = dataclasses.replace(TINY, depth=dataclasses.replace(TINY.depth, semantic_encoder=False))
+    _, state = create(rgb_only)
+    ckpt = Checkpoints(tmp_path / "run" / "checkpoints", rgb_only)
+    ckpt.save(state, force=True)
+    ckpt.close()
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "a.png").write_bytes(b"")
+    with pytest.raises(ArgumentError, match="`semantics`: this model has no semantic encoder"):
+        predict_files(tmp_path / "run", [tmp_path / "in"], tmp_path / "out", semantics=tmp_path / "in",
+                      show_progress=False)
