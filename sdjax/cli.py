@@ -31,6 +31,7 @@ from sdjax.jobs import (
 )
 from sdjax.jobs.evaluate import DATA
 from sdjax.train import Interrupted, NonFiniteError
+from sdjax.train.loop import claim_workdir
 
 #: Library parameters whose flag is not ``--`` + the name with dashes.
 _FLAG_OF = {"json_path": "--json", "out_dir": "--out", "input_dir": "--input", "name_or_file": "--config",
@@ -122,23 +123,22 @@ def _refuse_unused(args: argparse.Namespace, flags, why: str) -> None:
             raise ArgumentError(f"argument {flag}: has no effect {why}; drop it")
 
 
+#: ``eval``'s flags that a source does not read: (command, source) -> (flags, why).
+_UNUSED = {
+    ("depth", "given"): (["--data", "--root", "--split", "--drives", "--frames"],
+                         "with --pred-disps (the disparities given are scored)"),
+    ("depth", "synthetic"): (["--root", "--split", "--gt"], "with --data synthetic (its own drives and depth)"),
+    ("depth", "kitti"): (["--drives", "--frames"], "with --data kitti (the split's frames)"),
+    ("pose", "given"): (["--data", "--root", "--sequences", "--drives", "--frames"],
+                        "with --pred (the trajectory given is scored)"),
+    ("pose", "synthetic"): (["--root", "--sequences", "--gt"], "with --data synthetic (its own drives and poses)"),
+    ("pose", "kitti"): (["--drives", "--frames", "--gt"], "with --data kitti (the sequences' own poses)"),
+}
+
+
 def _check_eval_flags(args: argparse.Namespace) -> None:
-    if args.eval_command == "depth":
-        source = ["--data", "--root", "--split", "--drives", "--frames"]
-        if args.pred_disps:
-            _refuse_unused(args, source, "with --pred-disps (the disparities given are scored)")
-        elif args.data == "synthetic":
-            _refuse_unused(args, ["--root", "--split", "--gt"], "with --data synthetic (its own drives and depth)")
-        else:
-            _refuse_unused(args, ["--drives", "--frames"], "with --data kitti (the split's frames)")
-    else:
-        source = ["--data", "--root", "--sequences", "--drives", "--frames"]
-        if args.pred:
-            _refuse_unused(args, source, "with --pred (the trajectory given is scored)")
-        elif args.data == "synthetic":
-            _refuse_unused(args, ["--root", "--sequences", "--gt"], "with --data synthetic (its own drives and poses)")
-        else:
-            _refuse_unused(args, ["--drives", "--frames", "--gt"], "with --data kitti (the sequences' own poses)")
+    given = args.pred_disps if args.eval_command == "depth" else args.pred
+    _refuse_unused(args, *_UNUSED[args.eval_command, "given" if given else args.data])
 
 
 # --- commands -------------------------------------------------------------------------
@@ -181,6 +181,7 @@ def _train(args: argparse.Namespace) -> int:
         argv = ["train", "--config", args.config, "--workdir", args.workdir, "--join-timeout", str(args.join_timeout),
                 *[a for kv in args.set for a in ("--set", kv)], *(["--no-progress"] if args.no_progress else []),
                 *(["--init-from", args.init_from] if args.init_from else []), *(["--force"] if args.force else [])]
+        claim_workdir(args.workdir, force=args.force)  # before the launcher writes logs/ there
         try:
             rc = launch_local(argv, args.local_processes, log_dir=Path(args.workdir) / "logs")
             if rc == 130:

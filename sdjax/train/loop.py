@@ -293,6 +293,16 @@ WORKDIR_FILES = ("config.json", "metrics.jsonl", "init_from.json", "skipped.json
 WORKDIR_FOLDERS = ("checkpoints", "images", "tensorboard", "logs")
 
 
+def claim_workdir(workdir, *, force: bool = False) -> None:
+    """Checks that ``train`` may write its files in ``workdir`` (``sdjax.outputs``: none of
+    ``WORKDIR_FILES`` / ``WORKDIR_FOLDERS`` there unless sdjax wrote it, or ``force``; each
+    of its kind) and records them as sdjax's. Before anything is built; also what a
+    launcher calls before it writes ``logs/`` there."""
+    outputs = Outputs(workdir, arg="workdir", command="train", force=force)
+    outputs.claim(WORKDIR_FILES, folders=WORKDIR_FOLDERS)
+    outputs.record(*WORKDIR_FILES, *WORKDIR_FOLDERS)
+
+
 def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = True, source=None,
           init_from: str | Path | None = None, force: bool = False) -> dict:
     """Trains (or resumes) ``config`` in ``workdir``; returns the last logged metrics.
@@ -307,9 +317,7 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
     """
     workdir = Path(workdir)
     if _primary():  # the workdir's layout and ownership, before anything is built
-        outputs = Outputs(workdir, arg="workdir", command="train", force=force)
-        outputs.claim(WORKDIR_FILES, folders=WORKDIR_FOLDERS)
-        outputs.record(*WORKDIR_FILES, *WORKDIR_FOLDERS)
+        claim_workdir(workdir, force=force)
     workdir.mkdir(parents=True, exist_ok=True)
     lock = _workdir_lock(workdir) if _primary() else contextlib.nullcontext()
     with _stop_signals() as stop:  # from here on a signal stops the run at a safe point
