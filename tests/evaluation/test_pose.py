@@ -143,6 +143,14 @@ def test_translation_angles_are_scale_free_and_see_a_sideways_motion():
     side = np.stack([_translation([1.0, 0.0, 0.0])] * 2)
     np.testing.assert_allclose(translation_angles(gt, side), [90.0, np.degrees(np.arctan2(1.0, 0.1))], atol=1e-6)
     assert np.isnan(translation_angles(np.stack([np.eye(4)]), side[:1]))[0]
-    T_w_c = chain(gt[[0, 0, 0]])
-    r = evaluate_pose(T_w_c, side[[0, 0, 0]])
+    T_w_c = chain(gt[[0] * 5])
+    r = evaluate_pose(T_w_c, side[[0] * 5])
     assert r["t_angle_mean"] == pytest.approx(90.0)
+
+
+def test_evaluate_pose_refuses_what_it_cannot_score():
+    with pytest.raises(ValueError, match="4 poses; at least 5"):
+        evaluate_pose(GT09[:4], relative_poses(GT09[:4]))
+    still = np.repeat(np.eye(4)[None], 8, axis=0)
+    with pytest.raises(ValueError, match="the ground truth does not move"):
+        evaluate_pose(still, relative_poses(GT09[:8]))  # scored, it would be a perfect 0
