@@ -126,12 +126,16 @@ def export_gt_depths(layout, lines, out, *, depth: str = "lidar_x", pixel: str =
     return save_gt_depths(out, maps, lines, kind="lidar", outputs=outputs)
 
 
+def _npz(out) -> Path:
+    """``out`` as numpy will name it: ``.npz`` appended when missing (said, not left implicit)."""
+    out = Path(out)
+    return out if out.suffix == ".npz" else out.with_name(out.name + ".npz")
+
+
 def gt_output(out, *, force: bool = False) -> tuple[Path, Outputs]:
     """The ``.npz`` path a ground-truth export writes (the suffix added, as numpy would),
     claimed before anything is computed (``sdjax.outputs.claim_file``)."""
-    out = Path(out)
-    if out.suffix != ".npz":  # numpy would append it anyway: say the name it really writes
-        out = out.with_name(out.name + ".npz")
+    out = _npz(out)
     return out, claim_file(out, arg="out", command="kitti export-gt", force=force)
 
 
@@ -152,9 +156,7 @@ def save_gt_depths(out, maps, lines, *, kind: str, outputs: Outputs | None = Non
     else:
         data = np.empty(len(maps), dtype=object)
         data[:] = maps
-    out = Path(out)
-    if out.suffix != ".npz":  # numpy would append it anyway: say the name it really writes
-        out = out.with_name(out.name + ".npz")
+    out = _npz(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out, data=data, files=np.array([f"{l.folder} {l.frame} {l.side}" for l in lines]),
                         kind=np.array(kind))
