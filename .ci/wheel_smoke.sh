@@ -27,7 +27,7 @@ assert native.available(), f"the L_ss kernel does not build from the wheel: {nat
 print(f"wheel: {sdjax.__file__}; eigen test split {n} lines; configs {available_configs()}")
 PY
 "$work/venv/bin/sdjax" --help > /dev/null
-"$work/venv/bin/sdjax" train --config synthetic_small --workdir "$work/run" --set steps=2 --set log_every=1 \
+"$work/venv/bin/sdjax" train --config synthetic_small --workdir "$work/run" --set steps=2 --set runtime.log_every=1 \
   --no-progress
 test -f "$work/run/metrics.jsonl" && test -d "$work/run/checkpoints/2"
 "$py" - <<'PY'

@@ -55,7 +55,7 @@ def run_one(workdir: Path, name: str, seed: int, steps: int, *, height: int, wid
     terms, semantic = VARIANTS[name]
     base = load_config("synthetic_small")
     config = dataclasses.replace(base, steps=steps, seed=seed, height=height, width=width,
-                                 checkpoint_every=max(50, steps // 5), image_every=steps,
+                                 runtime=dataclasses.replace(base.runtime, checkpoint_every=max(50, steps // 5), image_every=steps),
                                  loss=dataclasses.replace(base.loss, terms=terms),
                                  depth=dataclasses.replace(base.depth, semantic_encoder=semantic))
     t0 = time.perf_counter()

@@ -49,7 +49,7 @@ from sdjax import hostmem
 from sdjax.losses import native
 from sdjax.models import onednn
 from sdjax.models.layers import describe_impl, resolve_impl
-from sdjax.train import create, make_train_step, shard
+from sdjax.train import create, make_optimizer, make_train_step, shard
 
 
 def _cpu_peak_gflops() -> float:
@@ -109,7 +109,8 @@ class StepTimer:
         self.model, state = create(self.cfg)
         self.state, host = shard(state, self.source.batch(0, batch))
         t0 = time.perf_counter()
-        self.compiled = make_train_step(self.model).lower(self.state, host).compile()
+        step = make_train_step(self.model, self.cfg.loss, make_optimizer(self.cfg), ss_impl=self.cfg.runtime.ss_impl)
+        self.compiled = step.lower(self.state, host).compile()
         self.compile_s = time.perf_counter() - t0
         self.state, m = self.compiled(self.state, host)
         jax.block_until_ready(m)
@@ -168,9 +169,10 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
         # XLA's cost analysis does not see inside the oneDNN calls: count the same step's
         # FLOPs with XLA's own convolutions (lowered, not compiled; after the memory peak
         # is read, which this second model would raise).
-        fast = dataclasses.replace(cfg, depth=dataclasses.replace(cfg.depth, conv_impl="fast"))
+        fast = dataclasses.replace(cfg, runtime=dataclasses.replace(cfg.runtime, conv_impl="fast"))
         model_f, state_f = create(fast)
-        cost = make_train_step(model_f).lower(*shard(state_f, source.batch(0, batch))).cost_analysis()
+        step_f = make_train_step(model_f, fast.loss, make_optimizer(fast), ss_impl=fast.runtime.ss_impl)
+        cost = step_f.lower(*shard(state_f, source.batch(0, batch))).cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     flops = float(cost.get("flops", float("nan")))
     return {"height": cfg.height, "width": cfg.width, "batch": batch, "params": params, "compile_s": step.compile_s,
@@ -202,11 +204,11 @@ def main() -> None:
     peak = args.peak_gflops or (_cpu_peak_gflops() if device.platform == "cpu" else float("nan"))
     rows = [bench(cfg, b, args.steps, args.infer_runs, peak) for b in args.batch]
     where = f"{device.device_kind} ({device.platform}), {platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}"
-    impl = resolve_impl(cfg.depth.conv_impl)
+    impl = resolve_impl(cfg.runtime.conv_impl)
     calls = ", ".join(f"{n} {k}" for k, n in rows[0]["onednn_calls"].items()) or "none"
     print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s; "
-          f"convolutions: {describe_impl(cfg.depth.conv_impl)} (conv_impl={cfg.depth.conv_impl!r}); "
-          f"oneDNN kernels in the compiled step: {calls}; L_ss distance: {native.status(cfg.loss.ss_impl)}; {memory}\n")
+          f"convolutions: {describe_impl(cfg.runtime.conv_impl)} (conv_impl={cfg.runtime.conv_impl!r}); "
+          f"oneDNN kernels in the compiled step: {calls}; L_ss distance: {native.status(cfg.runtime.ss_impl)}; {memory}\n")
     print("| batch | compile (s) | step (s) | snippets/s | GFLOP/step | GFLOP/s | of peak | depth infer (ms) | "
           "pose infer (ms) | peak memory (MB) | page faults/step | oneDNN in step: run / lock wait (s), share |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")

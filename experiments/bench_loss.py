@@ -41,7 +41,7 @@ def objective_rows(height: int, width: int, batch: int, runs: int, ss_impl: str 
     T = jnp.broadcast_to(jnp.eye(4, dtype=jnp.float32), (batch, 2, 4, 4)).at[..., 2, 3].set(0.5)
     rows = []
     for terms in [TERMS] + [(t,) for t in TERMS]:
-        objective = functools.partial(losses.objective, config=ObjectiveConfig(terms=terms, ss_impl=ss_impl))
+        objective = functools.partial(losses.objective, config=ObjectiveConfig(terms=terms), ss_impl=ss_impl)
 
         def loss(depths, T, images, semantics, K, objective=objective):
             keys = jax.random.split(jax.random.key(0), batch)

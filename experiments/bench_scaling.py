@@ -12,7 +12,7 @@ point starts from a fresh heap and its peak memory is its own. Three tables:
    first batch size (1.00 = perfectly linear in batch);
 2. sizes at the first batch size of ``--resolution-batch``: step time and the cost per
    pixel relative to the first size (1.00 = linear in pixels);
-3. model sizes (``depth.width`` and ``pose_width`` scaled together; and the RGB-only
+3. model sizes (``depth.width`` and ``pose.width`` scaled together; and the RGB-only
    depth network): parameters, compile time, step time, at the first size, batch 1.
 """
 
@@ -69,7 +69,7 @@ def main() -> None:
 
     by_batch = [point(*base, b, args.steps, []) for b in args.batches]
     by_size = [point(h, w, args.resolution_batch, args.steps, []) for h, w in args.sizes]
-    by_model = [point(*base, 1, args.steps, [f"depth.width={x}", f"pose_width={x}"]) for x in args.widths]
+    by_model = [point(*base, 1, args.steps, [f"depth.width={x}", f"pose.width={x}"]) for x in args.widths]
     by_model.append(point(*base, 1, args.steps, ["depth.semantic_encoder=false"]))
 
     print(f"On {by_batch[0]['device']}.\n")

@@ -40,8 +40,8 @@ from sdjax.data.synthetic.export import export
 from sdjax.evaluation import write_kitti, write_tum
 
 TINY = ["--config", "synthetic_small", "--set", "height=32", "--set", "width=96", "--set", "batch_size=2",
-        "--set", "depth.width=0.125", "--set", "pose_width=0.125", "--set", "log_every=1",
-        "--set", "data.train_drives=1", "--set", "data.frames_per_drive=6", "--set", "data.workers=1"]
+        "--set", "depth.width=0.125", "--set", "pose.width=0.125", "--set", "runtime.log_every=1",
+        "--set", "data.train_drives=1", "--set", "data.frames_per_drive=6", "--set", "runtime.workers=1"]
 
 
 @dataclass
@@ -222,7 +222,7 @@ def cases(base: Path) -> list[Case]:
         *[Case(f"train: --set {a}", lambda d, a=a: ["train", *TINY, "--set", a, "--workdir", d / "w"], "error",
                lambda d, k=k: [k])
           for a, k in (("loss.road_classes=0,99", "road_classes"), ("lr=inf", "lr"), ("loss.w_ss=nan", "w_ss"),
-                       ("seed=-1", "seed"), ("pose_width=nan", "pose_width"), ("width=100000", "width"),
+                       ("seed=-1", "seed"), ("pose.width=nan", "pose_width"), ("width=100000", "width"),
                        ("stepz=3", "stepz"), ("depth.width=abc", "depth.width"), ("batch_size=0", "batch_size"),
                        ("data.semantic_noise=nan", "semantic_noise"), ("loss.terms=img,flow", "terms"))],
         Case("train: --config missing", lambda d: ["train", "--config", "nope", "--workdir", d / "w"], "error",
@@ -487,7 +487,7 @@ def main() -> int:
     base.mkdir(parents=True)
     t0 = time.perf_counter()
     export(base / "data", drives=2, frames=8, height=32, width=96, seed=0, show_progress=False)
-    run = _run(["train", *TINY, "--set", "steps=4", "--set", "checkpoint_every=1", "--workdir", base / "trained",
+    run = _run(["train", *TINY, "--set", "steps=4", "--set", "runtime.checkpoint_every=1", "--workdir", base / "trained",
                 "--no-progress"])
     if run.returncode:
         print(run.stderr)

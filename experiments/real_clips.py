@@ -47,8 +47,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "kitti_real"
 KINDS = ("scratch", "sim", "fromsim")
 #: Overrides every run shares: map-free, the main job's network sizes and learning rate.
-COMMON = ["data.semantics=none", "depth.width=0.25", "pose_width=0.5", "batch_size=4", "lr=1e-3", "log_every=10",
-          "image_every=1000000", "data.workers=2"]
+COMMON = ["data.semantics=none", "depth.width=0.25", "pose.width=0.5", "batch_size=4", "lr=1e-3", "runtime.log_every=10",
+          "runtime.image_every=1000000", "runtime.workers=2"]
 CURVE_EVERY = 100
 
 
@@ -76,7 +76,7 @@ def config_for(kind, clip, seed, args, workdir: Path):
     base = "kitti_eigen" if c.layout == "raw" else "kitti_odom"
     return load_config(base, COMMON + size + [
         f"data.root={c.root}", f"data.layout={c.layout}", f"data.split={split}", f"steps={args.fit_steps}",
-        f"checkpoint_every={CURVE_EVERY}", f"keep_checkpoints={args.fit_steps // CURVE_EVERY + 1}"])
+        f"runtime.checkpoint_every={CURVE_EVERY}", f"runtime.keep_checkpoints={args.fit_steps // CURVE_EVERY + 1}"])
 
 
 def train_minutes(metrics: Path) -> dict[int, float]:
@@ -97,13 +97,15 @@ def score(run_dir: Path, clips: dict, gts: dict, *, curve: bool, figures: Path |
     ``curve``, of each kept checkpoint."""
     model, params, config, last = load_trained(run_dir)
     minutes = train_minutes(run_dir / "metrics.jsonl")
+    size = (config.height, config.width)
 
     def at(p, fig):
         r = {}
         for cname, clip in clips.items():
-            r[cname] = C.score_depth(model, p, clip, gts[cname], figure=fig and figures / f"{name}_{cname}.png")
+            r[cname] = C.score_depth(model, p, clip, gts[cname], size=size, figure=fig and figures / f"{name}_{cname}.png")
             if clip.has_poses():
-                r[f"{cname}_pose"] = C.score_pose(model, p, clip, figure=fig and figures / f"{name}_trajectory.png")
+                r[f"{cname}_pose"] = C.score_pose(model, p, clip, size=size,
+                                                  figure=fig and figures / f"{name}_trajectory.png")
         return r
 
     results = {"step": last, "train_minutes": minutes.get(last), "final": at(params, figures is not None)}

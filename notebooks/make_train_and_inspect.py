@@ -29,14 +29,15 @@ from sdjax.semantics import colorize
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
 from sdjax.visual import depth_colour
 from sdjax.evaluation import evaluate_depth
-from sdjax.train import create, forward, make_train_step, shard
+from sdjax.train import create, forward, make_optimizer, make_train_step, shard
 
 plt.rcParams["figure.dpi"] = 70
 FAST = os.environ.get("SDJAX_FAST") == "1"
 base = load_config("synthetic_small")
 config = dataclasses.replace(
     base, steps=4 if FAST else 150, batch_size=2 if FAST else 4, height=48 if FAST else 64, width=160 if FAST else 208,
-    pose_width=0.125 if FAST else 0.5, depth=dataclasses.replace(base.depth, width=0.125 if FAST else 0.25),
+    depth=dataclasses.replace(base.depth, width=0.125 if FAST else 0.25),
+    pose=dataclasses.replace(base.pose, width=0.125 if FAST else 0.5),
     data=dataclasses.replace(base.data, train_drives=1 if FAST else 4, frames_per_drive=5 if FAST else 16),
 )
 print(config.height, "x", config.width, "|", config.steps, "steps | loss terms:", config.loss.terms)"""),
@@ -45,7 +46,7 @@ print(config.height, "x", config.width, "|", config.steps, "steps | loss terms:"
 source = SyntheticSource(seed=config.seed, drives=d.train_drives, frames=d.frames_per_drive, height=config.height,
                          width=config.width, semantic_noise=d.semantic_noise)
 model, state = create(config)
-step = make_train_step(model)
+step = make_train_step(model, config.loss, make_optimizer(config))
 history = []
 t0 = time.perf_counter()
 for k in range(config.steps):
@@ -88,7 +89,7 @@ mismatch mask M (Eq. 8, per source), the auto-mask, which source each pixel's mi
 reprojection came from, and the per-pixel L_img and L_ss."""),
     new_code_cell("""total, terms, maps = losses.objective(
     batch["images"][0], [x[0] for x in depths], T_src_tgt[0], batch["semantics"][0], batch["K"][0],
-    key=jax.random.key(0), config=model.config.loss)
+    key=jax.random.key(0), config=config.loss)
 print({k: round(float(v), 4) for k, v in terms.items()})
 panels = [("M, source t-1", maps["mismatch"][0]), ("M, source t+1", maps["mismatch"][1]),
           ("auto-mask (1 = kept)", maps["img_automask"]), ("selected source", maps["img_selected_source"]),

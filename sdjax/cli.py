@@ -25,12 +25,10 @@ from sdjax.errors import ArgumentError
 from sdjax.outputs import claim_file
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs import (
-    ProcessFailed, eval_depth, eval_pose, launch_local, main_job, predict_files, run_geometry_demo, run_training,
-    save_json,
-)
+from sdjax.jobs import eval_depth, eval_pose, main_job, predict_files, run_geometry_demo, run_training, save_json
 from sdjax.jobs.evaluate import DATA
 from sdjax.train import Interrupted, NonFiniteError
+from sdjax.train.distributed import ProcessFailed, launch_local
 from sdjax.train.loop import claim_workdir
 
 #: Library parameters whose flag is not ``--`` + the name with dashes.

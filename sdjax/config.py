@@ -1,7 +1,12 @@
 """Training configuration: a frozen dataclass tree, loaded from ``sdjax/configs``.
 
 A config file is a Python file that defines ``config`` (a ``TrainConfig``); variants
-import a base config and ``dataclasses.replace`` a few fields. An override ``key=value``
+import a base config and ``dataclasses.replace`` a few fields.
+
+A config is two things: what the run is (the networks, the loss, the data, the optimizer,
+the seed: ``identity``, which must match to resume a run) and how it runs
+(``TrainConfig.runtime``: kernels, threads, log and checkpoint cadence, which may differ
+on every resume). ``steps`` is how far it goes: a run may be extended. An override ``key=value``
 (``load_config``'s ``assignments``, the CLI's ``--set``) changes any field, nested ones with dots (``depth.width=0.5``,
 ``loss.terms=img,smooth``); values are parsed with the field's type, and an unknown
 key or a bad value is an error that names the key, before anything compiles.
@@ -16,8 +21,11 @@ import traceback
 import typing
 from pathlib import Path
 
+from sdjax.losses import native
 from sdjax.losses.objective import ObjectiveConfig
 from sdjax.models.depth_net import MIN_SIZE, DepthNetConfig
+from sdjax.models.layers import IMPLS
+from sdjax.models.pose_net import PoseNetConfig
 from sdjax.semantics import NUM_CLASSES
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -37,8 +45,6 @@ class DataConfig:
     train_drives: int = 4
     frames_per_drive: int = 24
     semantic_noise: float = 0.5
-    # Held-out synthetic drives for the evaluation at the end of a run.
-    eval_drives: int = 1
     # KITTI: the dataset folder, its layout ("raw": <date>/<drive>_sync/...; "odometry":
     # sequences/NN/...), and the split: a name in the package (eigen_zhou, odom, ...), a
     # split folder or a split file; its train_files.txt is used.
@@ -55,9 +61,6 @@ class DataConfig:
     # (images, semantics and K), colour jitter of the network inputs.
     flip: bool = True
     color_jitter: bool = True
-    # Decoding threads and batches loaded ahead of the step.
-    workers: int = 4
-    prefetch: int = 2
     # "raise": stop at the first unreadable file; "skip": skip such snippets, count them
     # and report the count at the end of the run.
     on_error: str = "raise"
@@ -69,7 +72,7 @@ class DataConfig:
     def __post_init__(self):
         if self.source not in ("synthetic", "kitti"):
             raise ValueError(f"config data.source: expected 'synthetic' or 'kitti', got {self.source!r}")
-        for name in ("train_drives", "frames_per_drive", "eval_drives"):
+        for name in ("train_drives", "frames_per_drive"):
             if getattr(self, name) < (3 if name == "frames_per_drive" else 1):
                 raise ValueError(f"config data.{name}: too small, got {getattr(self, name)}")
         if not (self.semantic_noise >= 0 and math.isfinite(self.semantic_noise)):
@@ -80,9 +83,41 @@ class DataConfig:
             raise ValueError(f"config data.on_error: expected 'raise' or 'skip', got {self.on_error!r}")
         if self.semantics not in SEMANTICS:
             raise ValueError(f"config data.semantics: expected one of {SEMANTICS}, got {self.semantics!r}")
-        for name in ("workers", "prefetch"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"config data.{name}: must be at least 1, got {getattr(self, name)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class RuntimeConfig:
+    """How a run executes, not what it learns: each field may change when a run resumes
+    (``--set runtime.conv_impl=xla``), and the resumed run continues the same training to
+    float rounding."""
+
+    # How convolutions are computed (sdjax.models.DepthNet's conv_impl): "auto" (oneDNN
+    # on one CPU device where it loads, else sdjax's XLA:CPU layers; Flax's elsewhere),
+    # "onednn", "fast" or "xla".
+    conv_impl: str = "auto"
+    # How the smoothed L_ss distance is computed: "auto" (a C++ kernel on a one-device CPU
+    # backend where it builds, else XLA), "native" (the kernel, sdjax.losses.native) or
+    # "xla" (any backend).
+    ss_impl: str = "auto"
+    # Decoding threads and batches loaded ahead of the step.
+    workers: int = 4
+    prefetch: int = 2
+    # Save a checkpoint every this many steps (and at the end), keep the last this many.
+    checkpoint_every: int = 5_000
+    keep_checkpoints: int = 3
+    # Log metrics every this many steps; write a depth picture every this many.
+    log_every: int = 100
+    image_every: int = 5_000
+
+    def __post_init__(self):
+        if self.conv_impl not in IMPLS:
+            raise ValueError(f"config runtime.conv_impl: expected one of {IMPLS}, got {self.conv_impl!r}")
+        if self.ss_impl not in native.IMPLS:
+            raise ValueError(f"config runtime.ss_impl: expected one of {native.IMPLS}, got {self.ss_impl!r}")
+        for name in ("workers", "prefetch", "checkpoint_every", "keep_checkpoints", "log_every", "image_every"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"config runtime.{name}: must be a positive integer, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,12 +131,6 @@ class TrainConfig:
     # Training resolution (the paper: 256 x 832).
     height: int = 256
     width: int = 832
-    # Save a checkpoint every this many steps (and at the end), keep the last this many.
-    checkpoint_every: int = 5_000
-    keep_checkpoints: int = 3
-    # Log metrics every this many steps; write a depth picture every this many.
-    log_every: int = 100
-    image_every: int = 5_000
     # Seed of parameters, data order and the auto-mask noise.
     seed: int = 0
     # Adam (the paper: lr 2e-4, beta1 0.9, beta2 0.99), and the schedule: "constant" or
@@ -110,22 +139,16 @@ class TrainConfig:
     b1: float = 0.9
     b2: float = 0.99
     lr_schedule: str = "constant"
-    # Pose network channel multiplier.
-    pose_width: float = 1.0
-    # Pose network outputs: factors on translation and rotation (SfMLearner, the paper's
-    # base: 0.01 both; sdjax: 1 for translation, see sdjax.models.pose_net), a zero head
-    # (SfMLearner: random) and inputs in [-1, 1] (True) or [0, 1].
-    pose_translation_scale: float = 1.0
-    pose_rotation_scale: float = 0.01
-    pose_zero_init: bool = True
-    pose_centred_inputs: bool = True
-    # The depth network, the loss and the data.
+    # The two networks, the loss and the data.
     depth: DepthNetConfig = DepthNetConfig()
+    pose: PoseNetConfig = PoseNetConfig()
     loss: ObjectiveConfig = ObjectiveConfig()
     data: DataConfig = DataConfig()
+    # How the run executes (not part of its identity).
+    runtime: RuntimeConfig = RuntimeConfig()
 
     def __post_init__(self):
-        for name in ("steps", "batch_size", "checkpoint_every", "keep_checkpoints", "log_every", "image_every"):
+        for name in ("steps", "batch_size"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"config {name}: must be a positive integer, got {value!r}")
@@ -144,9 +167,6 @@ class TrainConfig:
             raise ValueError(f"config b1, b2: must lie in [0, 1), got {self.b1}, {self.b2}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"config lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
-        for name in ("pose_width", "pose_translation_scale", "pose_rotation_scale"):
-            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
-                raise ValueError(f"config {name}: must be positive and finite, got {getattr(self, name)}")
         if self.data.semantics != "none" and self.depth.semantic_encoder and self.depth.num_classes != NUM_CLASSES:
             # A label outside 0..num_classes-1 one-hot encodes as all zeros: the encoder
             # would silently see no class for it.
@@ -188,13 +208,29 @@ def _parse(text: str, typ, key: str):
     raise ValueError(f"config override {key}: fields of type {typ} cannot be set by an override")
 
 
+#: Fields that moved, old dotted key -> new: ``from_dict`` reads a checkpoint's config
+#: written before the move, and an override of an old key names the new one.
+MOVED = {
+    **{f"pose_{name}": f"pose.{name}" for name in
+       ("width", "translation_scale", "rotation_scale", "zero_init", "centred_inputs")},
+    **{name: f"runtime.{name}" for name in ("checkpoint_every", "keep_checkpoints", "log_every", "image_every")},
+    "depth.conv_impl": "runtime.conv_impl",
+    "loss.ss_impl": "runtime.ss_impl",
+    "data.workers": "runtime.workers",
+    "data.prefetch": "runtime.prefetch",
+}
+
+
 def override(config, assignments: list[str]):
     """Applies ``key=value`` strings to a (nested) frozen dataclass config."""
     for item in assignments:
         key, sep, text = item.partition("=")
         if not sep:
             raise ValueError(f"config override {item!r}: expected key=value")
-        config = _set(config, key.strip().split("."), text.strip(), key.strip())
+        key = key.strip()
+        if key in MOVED:
+            raise ValueError(f"config override {key}: this field is now {MOVED[key]} (--set {MOVED[key]}={text.strip()})")
+        config = _set(config, key.split("."), text.strip(), key)
     return config
 
 
@@ -249,8 +285,38 @@ def to_dict(config) -> dict:
     return dataclasses.asdict(config)
 
 
+def identity(config: TrainConfig) -> dict:
+    """What a run is, as ``to_dict`` does: everything but ``runtime`` (how it runs) and
+    ``steps`` (how far it goes; part of the identity with the cosine schedule, whose
+    learning rate at each step depends on it). Resuming a run needs these equal."""
+    d = to_dict(config)
+    del d["runtime"]
+    if config.lr_schedule == "constant":
+        del d["steps"]
+    return d
+
+
+def _migrate(d: dict) -> dict:
+    """A ``to_dict`` tree of an older sdjax with its moved fields (``MOVED``) put where
+    they are now."""
+    d = {k: dict(v) if isinstance(v, dict) else v for k, v in d.items()}
+    for old, new in MOVED.items():
+        *old_parent, old_name = old.split(".")
+        parent = d[old_parent[0]] if old_parent else d
+        if not isinstance(parent, dict) or old_name not in parent:
+            continue
+        value = parent.pop(old_name)
+        group, name = new.split(".")
+        d.setdefault(group, {}).setdefault(name, value)
+    return d
+
+
 def from_dict(d: dict) -> TrainConfig:
-    """Inverse of ``to_dict`` (for the copy of the config a checkpoint holds)."""
+    """Inverse of ``to_dict`` (for the copy of the config a checkpoint holds); reads the
+    configs of older checkpoints too (``MOVED``; fields added since take their defaults,
+    fields removed are dropped)."""
+    d = _migrate(d)
+
     def build(cls, values):
         hints = typing.get_type_hints(cls)
         kwargs = {}

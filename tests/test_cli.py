@@ -43,8 +43,8 @@ def test_demo_warps_the_static_scene(tmp_path):
 
 def test_main_job_writes_the_report(tmp_path):
     """``sdjax demo`` end to end, shrunk: a few steps of a tiny model, small evaluations."""
-    sets = ["steps=3", "height=48", "width=160", "depth.width=0.125", "pose_width=0.125", "data.train_drives=1",
-            "data.frames_per_drive=5", "log_every=1", "checkpoint_every=3"]
+    sets = ["steps=3", "height=48", "width=160", "depth.width=0.125", "pose.width=0.125", "data.train_drives=1",
+            "data.frames_per_drive=5", "runtime.log_every=1", "runtime.checkpoint_every=3"]
     out = subprocess.run(
         [sys.executable, "-m", "sdjax", "demo", "--workdir", str(tmp_path), "--depth-drives", "1", "--depth-frames", "3",
          "--pose-frames", "8", "--no-progress", *[a for s in sets for a in ("--set", s)]],

@@ -7,15 +7,13 @@
 GTX 1080 Ti). Semantic maps beside the images: see docs/kitti.md.
 """
 
-from sdjax.config import DataConfig, TrainConfig
+from sdjax.config import DataConfig, RuntimeConfig, TrainConfig
 
 config = TrainConfig(
     steps=200_000,
     batch_size=4,
     height=256,
     width=832,
-    checkpoint_every=5_000,
-    log_every=100,
-    image_every=5_000,
     data=DataConfig(source="kitti", split="eigen_zhou"),
+    runtime=RuntimeConfig(checkpoint_every=5_000, log_every=100, image_every=5_000),
 )

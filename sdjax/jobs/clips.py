@@ -131,16 +131,17 @@ def _images(clip: Clip, frames, height: int, width: int) -> LazyFrames:
 
 
 def _check_map_free(model) -> None:
-    if model.config.depth.semantic_encoder:
+    if model.depth_config.semantic_encoder:
         raise ValueError("real clips have no semantic maps: score a map-free model (data.semantics=none)")
 
 
-def score_depth(model, params, clip: Clip, gts, *, figure=None) -> dict:
-    """Eigen metrics of ``model`` on the clip's LiDAR frames (``gts`` from ``ground_truth``);
-    with ``figure``, a picture of up to 3 frames (image, prediction, LiDAR error on the image)."""
+def score_depth(model, params, clip: Clip, gts, *, size: tuple[int, int], figure=None) -> dict:
+    """Eigen metrics of ``model`` on the clip's LiDAR frames (``gts`` from ``ground_truth``),
+    the frames resized to ``size`` (height, width: the training run's); with ``figure``, a
+    picture of up to 3 frames (image, prediction, LiDAR error on the image)."""
     _check_map_free(model)
     frames = clip.lidar_frames()
-    images = _images(clip, frames, model.config.height, model.config.width)
+    images = _images(clip, frames, *size)
     preds = list(predict_depths(model, params, images))
     results = D.evaluate_depth(preds, gts, crop="garg", scaling="median")
     if figure:
@@ -166,11 +167,12 @@ def _figure(path, clip: Clip, frames, preds, gts) -> Path:
     return lidar_error_strip(path, rows)
 
 
-def score_pose(model, params, clip: Clip, *, figure=None) -> dict:
-    """Snippet and trajectory ATE of ``model``'s pose net over the clip (``evaluate_pose``);
-    with ``figure``, a top view of the aligned prediction against the ground truth."""
+def score_pose(model, params, clip: Clip, *, size: tuple[int, int], figure=None) -> dict:
+    """Snippet and trajectory ATE of ``model``'s pose net over the clip (``evaluate_pose``),
+    the frames resized to ``size`` (height, width); with ``figure``, a top view of the
+    aligned prediction against the ground truth."""
     T_gt = clip.trajectory()
-    pairs = predict_pair_poses(model, params, _images(clip, clip.frames(), model.config.height, model.config.width))
+    pairs = predict_pair_poses(model, params, _images(clip, clip.frames(), *size))
     results = P.evaluate_pose(T_gt, pairs)
     trajectory = results.pop("trajectory")
     if figure:

@@ -26,7 +26,6 @@ from sdjax import geometry as G
 from sdjax import sampling
 from sdjax._checks import Contract
 from sdjax import semantics as sem
-from sdjax.losses import native
 from sdjax.losses.photometric import AUTOMASK_FILLS, image_loss, reprojection_error
 from sdjax.losses.points import POINT_ERRORS, point_loss
 from sdjax.losses.semantic import REDUCTIONS, road_loss, semantic_loss, semantic_mismatch_mask, smoothed_label_distance
@@ -82,10 +81,6 @@ class ObjectiveConfig:
     # L_ss surrogate: "smoothed" (sdjax's default, smoothed_label_distance: unbiased at
     # label boundaries) or "bilinear" (1 - bilinearly warped one-hot at the target class).
     ss_surrogate: str = "smoothed"
-    # How the smoothed L_ss distance is computed: "auto" (a C++ kernel on a one-device CPU
-    # backend where it builds, else XLA), "native" (the kernel, sdjax.losses.native: the
-    # L_ss term in about a third of XLA's time on the CPU) or "xla" (any backend).
-    ss_impl: str = "auto"
     # L_ss leaves out samples outside the source image (True, sdjax's default) or counts
     # the border labels they take (False, the paper's text, which does not discuss them).
     ss_valid_only: bool = True
@@ -130,7 +125,7 @@ class ObjectiveConfig:
             raise ValueError(f"ObjectiveConfig.alpha: must lie in [0, 1], got {self.alpha}")
         for name, allowed in (("automask_fill", AUTOMASK_FILLS), ("automask_scope", ("img", "all")),
                               ("ss_reduce", REDUCTIONS),
-                              ("ss_surrogate", SS_SURROGATES), ("ss_impl", native.IMPLS),
+                              ("ss_surrogate", SS_SURROGATES),
                               ("point_error", POINT_ERRORS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ObjectiveConfig.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
@@ -189,7 +184,7 @@ def _resize(x, shape):
 
 def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_tgt: ArrayLike, semantics: ArrayLike,
               K: ArrayLike, *, key: jax.Array | None = None, step: ArrayLike | None = None,
-              config: ObjectiveConfig = ObjectiveConfig()
+              config: ObjectiveConfig = ObjectiveConfig(), ss_impl: str = "auto"
               ) -> tuple[jax.Array, dict[str, jax.Array], dict[str, jax.Array]]:
     r"""The total loss of one snippet, every term, and the per-pixel maps of the finest scale.
 
@@ -204,6 +199,8 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
       step: the training step (an integer, may be traced) for ``config.automask_warmup``;
         None: past the warm-up.
       config: weights, switches and constants.
+      ss_impl: how the smoothed L_ss distance is computed (``smoothed_label_distance``'s
+        ``impl``: "auto", "native" or "xla"); the same values to float rounding.
 
     Returns:
       ``(total, terms, maps)``: the scalar; a dict with each computed term (mean over
@@ -238,7 +235,7 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
         grid = G.pixel_grid(H, W, dtype=images.dtype)
         if smoothed:
             dist = jax.vmap(lambda lab: smoothed_label_distance(S_t, lab, grid, num_classes=config.num_classes,
-                                                                dtype=images.dtype, impl=config.ss_impl))(S_src)
+                                                                dtype=images.dtype, impl=ss_impl))(S_src)
         else:
             dist = 1.0 - jax.vmap(lambda lab: sampling.bilinear_label_agreement(lab, grid, S_t, dtype=images.dtype))(S_src)
         ss_identity = {"identity": dist, "labels_identity": S_src}
@@ -251,7 +248,7 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
         warp = jax.vmap(
             lambda T, im, lab: warp_source(D[TARGET], T, K, im, lab, labels_tgt=S_t if want_agreement else None,
                                            num_classes=config.num_classes if smoothed else None,
-                                           label_distance=smoothed, ss_impl=config.ss_impl)
+                                           label_distance=smoothed, ss_impl=ss_impl)
         )(T_src_tgt, I_src, S_src)
         if config.semantic_mask:
             M = semantic_mismatch_mask(S_t, warp["labels"], warp["valid"])

@@ -64,13 +64,6 @@ class DepthNetConfig:
     # floor). 10 m is a typical street depth: with a pose net that outputs metres per
     # frame the scale starts near the truth.
     init_depth: float = 10.0
-    # How convolutions are computed: "fast" (sdjax.models.layers: phase-decomposed
-    # transposed convolutions, GEMM weight gradients, for XLA:CPU), "onednn" (oneDNN's own
-    # CPU kernels through the XLA FFI: the `onednn` extra, sdjax.models.onednn), "xla"
-    # (Flax's plain layers: cuDNN on GPU) or "auto" (onednn on one CPU device where it
-    # loads, else fast; xla elsewhere). The same function to float rounding; parameters
-    # are shared, so a checkpoint restores under any of them.
-    conv_impl: str = "auto"
 
     def __post_init__(self):
         if not (self.width > 0 and math.isfinite(self.width)):
@@ -88,8 +81,6 @@ class DepthNetConfig:
         if self.init_depth != 0 and not lo < self.init_depth < hi:
             raise ValueError(f"DepthNetConfig.init_depth: must lie inside the depth range ({lo:.3g}, {hi:.3g}) or be 0, "
                              f"got {self.init_depth}")
-        if self.conv_impl not in IMPLS:
-            raise ValueError(f"DepthNetConfig.conv_impl: expected one of {IMPLS}, got {self.conv_impl!r}")
 
     def depth_range(self) -> tuple[float, float]:
         """The nearest and farthest depth the disparity mapping can output."""
@@ -112,12 +103,12 @@ def _conv(cin, cout, k, stride, rngs, impl="auto"):
 class Encoder(nnx.Module):
     """7 stages of (stride-2 conv, stride-1 conv), ReLU after each; returns every stage."""
 
-    def __init__(self, cin: int, config: DepthNetConfig, *, rngs: nnx.Rngs):
+    def __init__(self, cin: int, config: DepthNetConfig, *, conv_impl: str, rngs: nnx.Rngs):
         ks, widths = config.kernels(), config.channels(ENCODER_WIDTHS)
         layers, prev = [], cin
         for i, c in enumerate(widths):
-            layers += [_conv(prev, c, ks[2 * i], 2, rngs, config.conv_impl),
-                       _conv(c, c, ks[2 * i + 1], 1, rngs, config.conv_impl)]
+            layers += [_conv(prev, c, ks[2 * i], 2, rngs, conv_impl),
+                       _conv(c, c, ks[2 * i + 1], 1, rngs, conv_impl)]
             prev = c
         self.layers = nnx.List(layers)
 
@@ -158,6 +149,16 @@ def _up2(x, like):
 class DepthNet(nnx.Module):
     """``DepthNet(config)(image, semantics)`` -> disparities at 4 scales, finest first.
 
+    Args:
+      config: the architecture (``DepthNetConfig``).
+      conv_impl: how the convolutions are computed: "fast" (``sdjax.models.layers``:
+        phase-decomposed transposed convolutions, GEMM weight gradients, for XLA:CPU),
+        "onednn" (oneDNN's own CPU kernels through the XLA FFI: the ``onednn`` extra,
+        ``sdjax.models.onednn``), "xla" (Flax's plain layers: cuDNN on GPU) or "auto"
+        (onednn on one CPU device where it loads, else fast; xla elsewhere). The same
+        function to float rounding, with the same parameters: how the network runs, not
+        what it is.
+
     Args (call):
       image: ``[B, H, W, 3]`` RGB in [0, 1].
       semantics: ``[B, H, W, C]`` one-hot labels (ignored, and may be None, without the
@@ -167,22 +168,24 @@ class DepthNet(nnx.Module):
       list of 4 ``[B, h_s, w_s]`` disparities (scale ``s`` = 1/2^s of the input).
     """
 
-    def __init__(self, config: DepthNetConfig = DepthNetConfig(), *, rngs: nnx.Rngs):
+    def __init__(self, config: DepthNetConfig = DepthNetConfig(), *, conv_impl: str = "auto", rngs: nnx.Rngs):
+        if conv_impl not in IMPLS:
+            raise ValueError(f"DepthNet: conv_impl expected one of {IMPLS}, got {conv_impl!r}")
         self.config = config
-        self.rgb = Encoder(3, config, rngs=rngs)
-        self.sem = Encoder(config.num_classes, config, rngs=rngs) if config.semantic_encoder else None
+        self.rgb = Encoder(3, config, conv_impl=conv_impl, rngs=rngs)
+        self.sem = Encoder(config.num_classes, config, conv_impl=conv_impl, rngs=rngs) if config.semantic_encoder else None
         n_enc = 2 if config.semantic_encoder else 1
         enc, dec = config.channels(ENCODER_WIDTHS), config.channels(DECODER_WIDTHS)
         ups, iconvs, prev = [], [], enc[6] * n_enc
         for i, c in enumerate(dec):
-            ups.append(ConvTranspose(prev, c, (3, 3), strides=(2, 2), padding="SAME", impl=config.conv_impl, rngs=rngs))
+            ups.append(ConvTranspose(prev, c, (3, 3), strides=(2, 2), padding="SAME", impl=conv_impl, rngs=rngs))
             skip = enc[5 - i] * n_enc if i < 6 else 0  # iconv1 has no encoder skip
             extra = 1 if i >= 4 else 0  # the upsampled coarser disparity (scales 3, 2, 1)
-            iconvs.append(_conv(c + skip + extra, c, 3, 1, rngs, config.conv_impl))
+            iconvs.append(_conv(c + skip + extra, c, 3, 1, rngs, conv_impl))
             prev = c
         self.upconvs = nnx.List(ups)
         self.iconvs = nnx.List(iconvs)
-        self.predict = nnx.List([_conv(c, 1, 3, 1, rngs, config.conv_impl) for c in dec[3:]])
+        self.predict = nnx.List([_conv(c, 1, 3, 1, rngs, conv_impl) for c in dec[3:]])
         if config.init_depth:
             for head in self.predict:
                 head.bias[...] = jnp.full_like(head.bias[...], self.disparity_to_logit(1.0 / config.init_depth))

@@ -27,7 +27,7 @@ def predict_depths(model: Model, params, images: Sequence[Any], semantics: Seque
     loader): they are read ``batch_size`` at a time. The last partial batch is padded, so
     one shape is compiled.
     """
-    if semantics is None and model.config.depth.semantic_encoder:
+    if semantics is None and model.depth_config.semantic_encoder:
         raise ValueError("predict_depths: this model has a semantic encoder and needs `semantics`, a map of "
                          "Cityscapes trainIds per image (README 'Semantic maps')")
     if len(images) == 0:

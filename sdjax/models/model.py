@@ -1,6 +1,6 @@
-"""The two networks of a run as one value: their graphs, the config, jitted inference.
+"""The two networks of a run as one value: their graphs, their configs, jitted inference.
 
-``Model`` is the static half (NNX graph definitions and the run's config); the
+``Model`` is the static half (NNX graph definitions and the networks' configs); the
 parameters are a separate pytree (``{"depth": ..., "pose": ...}``), so the same model
 serves the training step, inference and a checkpoint restored from disk. Its jitted
 inference functions are built on first use and stored on the model itself, so they live
@@ -11,33 +11,30 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 from flax import nnx
 from jax.typing import ArrayLike
 
-from sdjax.models.depth_net import DepthNet
-from sdjax.models.pose_net import PoseNet, poses_to_T_src_tgt
-
-if TYPE_CHECKING:  # sdjax.config imports the network configs from this package
-    from sdjax.config import TrainConfig
+from sdjax.models.depth_net import DepthNet, DepthNetConfig
+from sdjax.models.pose_net import PoseNet, PoseNetConfig, poses_to_T_src_tgt
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Model:
-    """The static half of the networks (NNX graph definitions) and the run's config.
+    """The static half of the networks (NNX graph definitions) and their configs.
 
     Attributes:
       depth_graph, pose_graph: ``nnx.split`` graph definitions of the two networks.
-      config: the ``TrainConfig`` they were built from (``config.depth`` for the depth
-        network; the pose options and the resolution).
+      depth_config, pose_config: the configs they were built from.
     """
 
     depth_graph: Any
     pose_graph: Any
-    config: TrainConfig
+    depth_config: DepthNetConfig
+    pose_config: PoseNetConfig
 
     def depth_net(self, params) -> DepthNet:
         return nnx.merge(self.depth_graph, params["depth"])
@@ -56,16 +53,19 @@ class Model:
         return jax.jit(lambda params, stacks: predict_poses(self, params, stacks))
 
 
-def init_model(config: TrainConfig) -> tuple[Model, dict]:
-    """Builds both networks, seeded by ``config.seed``; returns the model and its parameters."""
-    rngs = nnx.Rngs(config.seed)
-    depth = DepthNet(config.depth, rngs=rngs)
-    pose = PoseNet(config.pose_width, translation_scale=config.pose_translation_scale,
-                   rotation_scale=config.pose_rotation_scale, zero_init=config.pose_zero_init,
-                   centred_inputs=config.pose_centred_inputs, rngs=rngs)
-    depth_graph, depth_params = nnx.split(depth, nnx.Param)
-    pose_graph, pose_params = nnx.split(pose, nnx.Param)
-    return Model(depth_graph, pose_graph, config), {"depth": depth_params, "pose": pose_params}
+def init_model(depth: DepthNetConfig = DepthNetConfig(), pose: PoseNetConfig = PoseNetConfig(), *, seed: int = 0,
+               conv_impl: str = "auto") -> tuple[Model, dict]:
+    """Builds both networks, seeded by ``seed``; returns the model and its parameters.
+
+    ``conv_impl`` is ``DepthNet``'s: how the convolutions run, not what they compute (the
+    parameters are the same under every choice).
+    """
+    rngs = nnx.Rngs(seed)
+    depth_net = DepthNet(depth, conv_impl=conv_impl, rngs=rngs)
+    pose_net = PoseNet(pose, rngs=rngs)
+    depth_graph, depth_params = nnx.split(depth_net, nnx.Param)
+    pose_graph, pose_params = nnx.split(pose_net, nnx.Param)
+    return Model(depth_graph, pose_graph, depth, pose), {"depth": depth_params, "pose": pose_params}
 
 
 def predict_disparities(model: Model, params, images: ArrayLike, semantics: ArrayLike | None) -> list[jax.Array]:
@@ -74,8 +74,8 @@ def predict_disparities(model: Model, params, images: ArrayLike, semantics: Arra
     ``[N, H / 2^s, W / 2^s]``, finest first."""
     images = jnp.asarray(images)
     onehot = None
-    if model.config.depth.semantic_encoder:
-        onehot = jax.nn.one_hot(semantics, model.config.depth.num_classes, dtype=images.dtype)
+    if model.depth_config.semantic_encoder:
+        onehot = jax.nn.one_hot(semantics, model.depth_config.num_classes, dtype=images.dtype)
     return model.depth_net(params)(images, onehot)
 
 

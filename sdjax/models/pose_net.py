@@ -24,6 +24,9 @@ derives the target-to-source transforms from them:
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import jax
 import jax.numpy as jnp
 from flax import nnx
@@ -34,38 +37,52 @@ WIDTHS = (16, 32, 64, 128, 256, 256, 256)
 KERNELS = (7, 5, 3, 3, 3, 3, 3)
 
 
+@dataclasses.dataclass(frozen=True)
+class PoseNetConfig:
+    """The pose network's options; the defaults are sdjax's (see the module docstring)."""
+
+    # Channel multiplier of the seven convolutions.
+    width: float = 1.0
+    # Output factors on the translation and the rotation (SfMLearner, the paper's base:
+    # 0.01 both).
+    translation_scale: float = 1.0
+    rotation_scale: float = 0.01
+    # Start the head at zero, so the first poses are the identity (SfMLearner: random).
+    zero_init: bool = True
+    # Feed the frames as ``2 x - 1``, in [-1, 1] (SfMLearner), rather than in [0, 1].
+    centred_inputs: bool = True
+
+    def __post_init__(self):
+        for name in ("width", "translation_scale", "rotation_scale"):
+            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
+                raise ValueError(f"PoseNetConfig.{name}: must be positive and finite, got {getattr(self, name)}")
+
+
 class PoseNet(nnx.Module):
-    """``PoseNet(width)(frames)``: ``[B, H, W, 9]`` frames in [0, 1] -> ``[B, 2, 6]`` pose
-    vectors of ``T_0_1`` and ``T_1_2``.
+    """``PoseNet(config)(frames)``: ``[B, H, W, 3 F]`` frames in [0, 1] (``F`` of them stacked
+    along the channels, 3 by default) -> ``[B, F - 1, 6]`` pose vectors of ``T_0_1``,
+    ``T_1_2``, ...
 
     Args:
-      width: channel multiplier.
-      frames: frames stacked along the channels.
-      translation_scale, rotation_scale: output factors (SfMLearner: 0.01 both).
-      zero_init: start the head at zero (SfMLearner: random).
-      centred_inputs: feed ``2 x - 1`` (SfMLearner's [-1, 1]) instead of ``x``.
+      config: the options (``PoseNetConfig``).
+      frames: frames per stack.
     """
 
-    def __init__(self, width: float = 1.0, *, frames: int = 3, translation_scale: float = 1.0,
-                 rotation_scale: float = 0.01, zero_init: bool = True, centred_inputs: bool = True,
-                 rngs: nnx.Rngs):
-        if width <= 0:
-            raise ValueError(f"PoseNet: argument `width` must be positive, got {width}")
-        if not (translation_scale > 0 and rotation_scale > 0):
-            raise ValueError(f"PoseNet: the output factors must be positive, got translation_scale="
-                             f"{translation_scale}, rotation_scale={rotation_scale}")
+    def __init__(self, config: PoseNetConfig = PoseNetConfig(), *, frames: int = 3, rngs: nnx.Rngs):
+        if not isinstance(config, PoseNetConfig):
+            raise TypeError(f"PoseNet: argument `config` must be a PoseNetConfig, got {type(config).__name__}")
         layers, prev = [], 3 * frames
         for c, k in zip(WIDTHS, KERNELS):
-            c = max(1, int(round(c * width)))
+            c = max(1, int(round(c * config.width)))
             p = (k - 1) // 2
             layers.append(nnx.Conv(prev, c, (k, k), strides=(2, 2), padding=((p, p), (p, p)), rngs=rngs))
             prev = c
         self.layers = nnx.List(layers)
         self.pairs = frames - 1
         self.head = nnx.Conv(prev, 6 * self.pairs, (1, 1), rngs=rngs,
-                             **({"kernel_init": nnx.initializers.zeros_init()} if zero_init else {}))
-        self.translation_scale, self.rotation_scale = float(translation_scale), float(rotation_scale)
-        self.centred_inputs = centred_inputs
+                             **({"kernel_init": nnx.initializers.zeros_init()} if config.zero_init else {}))
+        self.translation_scale, self.rotation_scale = float(config.translation_scale), float(config.rotation_scale)
+        self.centred_inputs = config.centred_inputs
 
     def __call__(self, frames):
         x = 2.0 * frames - 1.0 if self.centred_inputs else frames

@@ -1,8 +1,8 @@
 """Checkpoints with orbax-checkpoint: everything needed to continue a run exactly.
 
 A checkpoint at step ``k`` holds the ``TrainState`` (parameters, optimizer state, step, PRNG
-key) and, as JSON, the config and the data position (the step: batches are a pure
-function of it, see ``sdjax.data.pipeline``). Orbax writes each checkpoint into a
+key) and, as JSON, the config and the step (which is also the data position: batches are
+a pure function of it, see ``sdjax.data.pipeline``). Orbax writes each checkpoint into a
 temporary folder and renames it when complete, so a run killed in the middle of a save
 leaves no half-written checkpoint behind; one that is damaged after the fact (a missing
 or garbled file) fails to restore, and ``restore_latest`` moves it aside and falls back to
@@ -18,6 +18,7 @@ refused, never taken for damage.
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import warnings
 from pathlib import Path
@@ -28,23 +29,23 @@ import orbax.checkpoint as ocp
 from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.errors import ArgumentError
 from sdjax.models import Model
-from sdjax.train.state import TrainState, create
-from sdjax.train.step import barrier
+from sdjax.train.state import TrainState, build_model
+from sdjax.train.distributed import barrier
 
 
 class Checkpoints:
-    """Saves every ``config.checkpoint_every`` steps (async), keeps the last ``keep``."""
+    """Saves asynchronously, keeps the last ``config.runtime.keep_checkpoints``."""
 
     def __init__(self, directory: str | Path, config: TrainConfig):
         self.directory = Path(directory).resolve()
         self.config = config
-        options = ocp.CheckpointManagerOptions(max_to_keep=config.keep_checkpoints, enable_async_checkpointing=True,
+        options = ocp.CheckpointManagerOptions(max_to_keep=config.runtime.keep_checkpoints, enable_async_checkpointing=True,
                                                create=True)
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, state: TrainState, *, force: bool = False) -> bool:
         step = int(jax.device_get(state.step))
-        meta = {"step": step, "data_position": step, "config": to_dict(self.config)}
+        meta = {"step": step, "config": to_dict(self.config)}
         return self.manager.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
                                                               meta=ocp.args.JsonSave(meta)), force=force)
 
@@ -112,14 +113,17 @@ def _restore(manager, step: int, like: TrainState) -> tuple[TrainState, dict]:
     return out["state"], out["meta"]
 
 
-def load_trained(checkpoint: str | Path, *, step: int | None = None) -> tuple[Model, dict, TrainConfig, int]:
+def load_trained(checkpoint: str | Path, *, step: int | None = None,
+                 conv_impl: str = "auto") -> tuple[Model, dict, TrainConfig, int]:
     """The model, parameters, config and step of the newest checkpoint under ``checkpoint``
     (a training workdir or its ``checkpoints`` folder), for inference; with ``step``, of
     that step's checkpoint (an error when it is not there).
 
-    The config comes from the checkpoint itself, so any architecture restores. A path that
-    does not exist, holds no checkpoint, or holds something other than an sdjax run is a
-    ``ValueError`` saying which.
+    Only the parameters are read (not the optimizer's moments). The config comes from the
+    checkpoint itself, so any architecture restores; the model is built with
+    ``conv_impl`` (this machine's, not the training run's). A path that does not exist,
+    holds no checkpoint, or holds something other than an sdjax run is a ``ValueError``
+    saying which.
     """
     path = Path(checkpoint)
     if not path.exists():
@@ -139,29 +143,33 @@ def load_trained(checkpoint: str | Path, *, step: int | None = None) -> tuple[Mo
         first_error = None
         for k in reversed(steps):
             try:
-                model, state, config = _load_step(manager, k, path)
+                model, params, config = _load_step(manager, k, path, conv_impl)
             except ArgumentError as e:
                 first_error = first_error or e
                 continue
             if first_error is not None:
                 warnings.warn(f"{first_error}; using step {k}, the newest checkpoint that restores", stacklevel=2)
-            return model, state.params, config, int(k)
+            return model, params, config, int(k)
         raise first_error
     finally:
         manager.close()
 
 
-def _load_step(manager, step: int, path: Path) -> tuple[Model, TrainState, TrainConfig]:
+def _load_step(manager, step: int, path: Path, conv_impl: str) -> tuple[Model, dict, TrainConfig]:
     try:
         meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         config = from_dict(meta["config"])
     except Exception as e:  # noqa: BLE001 - anything unreadable here is "not ours"
         raise ArgumentError(f"{{checkpoint}}: step {step} is not an sdjax checkpoint (no readable config: "
                             f"{type(e).__name__}: {str(e)[:200]})", checkpoint=path) from None
-    model, like = create(config)
+    model, like = build_model(dataclasses.replace(config, runtime=dataclasses.replace(config.runtime,
+                                                                                      conv_impl=conv_impl)))
+    abstract = {"params": jax.tree.map(ocp.utils.to_shape_dtype_struct, like)}
     try:
-        state, _ = _restore(manager, step, like)
+        state = manager.restore(step, args=ocp.args.Composite(
+            state=ocp.args.PyTreeRestore(abstract, restore_args=ocp.checkpoint_utils.construct_restore_args(abstract),
+                                         partial_restore=True)))["state"]
     except Exception as e:  # noqa: BLE001
         raise ArgumentError(f"{{checkpoint}}: step {step} does not hold the model its config describes "
                             f"({type(e).__name__}: {str(e)[:300]})", checkpoint=path) from None
-    return model, state, config
+    return model, state["params"], config

@@ -39,11 +39,10 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from jax.experimental import multihost_utils
 from tqdm.auto import tqdm
 
 from sdjax import hostmem
-from sdjax.config import TrainConfig, from_dict, to_dict
+from sdjax.config import TrainConfig, from_dict, identity, to_dict
 from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.errors import ArgumentError
 from sdjax.outputs import Outputs
@@ -52,8 +51,9 @@ from sdjax.models import predict_depths
 from sdjax.losses import native
 from sdjax.models.layers import describe_impl
 from sdjax.models.warm_start import transfer
+from sdjax.train.distributed import anyone, is_primary, local_copy, mesh, process_rows, replicate, shard_batch
 from sdjax.train.state import create, make_optimizer
-from sdjax.train.step import check_finite, make_train_step, mesh, process_rows, replicate, shard_batch
+from sdjax.train.step import check_finite, make_train_step
 from sdjax.visual import depth_colour, to_uint8, write_rgb
 
 
@@ -69,11 +69,6 @@ class Interrupted(KeyboardInterrupt):
         self.exit_code = 128 + self.signum
 
 
-#: The fields that make a run what it is: resuming with any other value is refused.
-IDENTITY = ("depth", "pose_width", "pose_translation_scale", "pose_rotation_scale", "pose_zero_init",
-            "pose_centred_inputs", "batch_size", "height", "width", "seed", "data", "loss")
-
-
 def _first_difference(old, new, key: str):
     """The first dotted key under which two ``to_dict`` trees differ, with both values."""
     if isinstance(old, dict) and isinstance(new, dict):
@@ -86,12 +81,13 @@ def _first_difference(old, new, key: str):
 
 
 def _check_resumable(saved: dict, config: TrainConfig, where: Path) -> None:
-    """Refuses to resume a checkpoint of another run (a different network, data or loss),
-    naming the first field that differs; called before the checkpoint's arrays are read,
-    so a run of another config is never mistaken for a damaged one."""
-    old, new = to_dict(from_dict(saved)), to_dict(config)
-    for name in IDENTITY:
-        found = _first_difference(old[name], new[name], name)
+    """Refuses to resume a checkpoint of another run (``sdjax.config.identity``: another
+    network, loss, data, optimizer or seed), naming the first field that differs; called
+    before the checkpoint's arrays are read, so a run of another config is never mistaken
+    for a damaged one. How it runs (``config.runtime``) may differ."""
+    old, new = identity(from_dict(saved)), identity(config)
+    for name in new:
+        found = _first_difference(old.get(name), new[name], name)
         if found:
             key, was, now = found
             raise ArgumentError(
@@ -123,22 +119,6 @@ def _rewrite_metrics(path: Path, upto: int) -> list[dict]:
                       "write?)", stacklevel=3)
     path.write_text("".join(line + "\n" for line in keep))
     return rows
-
-
-def _primary() -> bool:
-    return jax.process_index() == 0
-
-
-def _local(tree):
-    """This process's copy of replicated arrays (a picture is drawn by process 0 alone)."""
-    return jax.tree.map(lambda x: x.addressable_data(0), tree)
-
-
-def _anyone(flag: bool) -> bool:
-    """True on every process when ``flag`` is true on any (one small all-gather)."""
-    if jax.process_count() == 1:
-        return flag
-    return bool(np.any(multihost_utils.process_allgather(np.asarray(flag))))
 
 
 def _depth_picture(path: Path, image: np.ndarray, depth: np.ndarray) -> None:
@@ -178,7 +158,7 @@ def _report_skipped(source, workdir: Path, last: dict) -> None:
     if not skipped:
         return
     # Each process reads its own rows, so each has its own list.
-    name = "skipped.json" if _primary() else f"skipped.process_{jax.process_index()}.json"
+    name = "skipped.json" if is_primary() else f"skipped.process_{jax.process_index()}.json"
     (workdir / name).write_text(json.dumps(skipped, indent=2))
     last["skipped_snippets"] = len(skipped)
     print(f"sdjax train: skipped {len(skipped)} unreadable snippet(s); see {workdir / name}")
@@ -273,12 +253,12 @@ def _warm_start(config: TrainConfig, state, init_from, workdir: Path):
         params, notes = transfer(params, state.params, source_depth=source_config.depth, target_depth=config.depth)
     except ValueError as e:
         raise ArgumentError(f"{{init_from}}: cannot start this run from it: {e}", init_from=init_from) from None
-    for name in ("pose_width", "pose_translation_scale", "pose_rotation_scale", "pose_centred_inputs"):
-        if getattr(source_config, name) != getattr(config, name):
-            notes.append(f"the checkpoint's {name} is {getattr(source_config, name)!r}, this run's "
-                         f"{getattr(config, name)!r}")
+    for name in ("translation_scale", "rotation_scale", "centred_inputs"):
+        if getattr(source_config.pose, name) != getattr(config.pose, name):
+            notes.append(f"the checkpoint's pose.{name} is {getattr(source_config.pose, name)!r}, this run's "
+                         f"{getattr(config.pose, name)!r}")
     state = state.replace(params=params, opt_state=make_optimizer(config).init(params))
-    if _primary():
+    if is_primary():
         record = {"init_from": str(Path(init_from).resolve()), "step": source_step, "notes": notes,
                   "source_config": to_dict(source_config)}
         (workdir / "init_from.json").write_text(json.dumps(record, indent=2))
@@ -316,16 +296,16 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
     ``WORKDIR_FOLDERS``) there that sdjax did not write is refused unless ``force``.
     """
     workdir = Path(workdir)
-    if _primary():  # the workdir's layout and ownership, before anything is built
+    if is_primary():  # the workdir's layout and ownership, before anything is built
         claim_workdir(workdir, force=force)
     workdir.mkdir(parents=True, exist_ok=True)
-    lock = _workdir_lock(workdir) if _primary() else contextlib.nullcontext()
+    lock = _workdir_lock(workdir) if is_primary() else contextlib.nullcontext()
     with _stop_signals() as stop:  # from here on a signal stops the run at a safe point
-        if config.map_free_changes() and _primary():
+        if config.map_free_changes() and is_primary():
             print(f"sdjax train: {config.map_free_changes()}")
-        if _primary():
-            print(f"sdjax train: convolutions: {describe_impl(config.depth.conv_impl)}; "
-                  f"L_ss distance: {native.status(config.loss.ss_impl)}; {hostmem.status()}", flush=True)
+        if is_primary():
+            print(f"sdjax train: convolutions: {describe_impl(config.runtime.conv_impl)}; "
+                  f"L_ss distance: {native.status(config.runtime.ss_impl)}; {hostmem.status()}", flush=True)
         with lock:
             return _train(config, workdir, show_progress=show_progress, source=source, init_from=init_from,
                           stop=stop)
@@ -347,12 +327,12 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
         raise
     if restored is not None:
         state = restored[0]
-        if init_from is not None and _primary():
+        if init_from is not None and is_primary():
             print(f"sdjax train: resuming from {ckpt.directory} (step {int(jax.device_get(state.step))}); "
                   f"--init-from {init_from} applies only to a new run")
     elif init_from is not None:
         state = replicate(_warm_start(config, fresh, init_from, workdir), m)
-    primary = _primary()
+    primary = is_primary()
     if primary:  # after the check: never a rejected config
         (workdir / "config.json").write_text(json.dumps(to_dict(config), indent=2))
     start = int(jax.device_get(state.step))
@@ -364,7 +344,7 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
     _stop_before_start(stop, ckpt, start)
     source = source or make_source(config, show_progress=show_progress and primary)
     _stop_before_start(stop, ckpt, start)
-    step_fn = make_train_step(model)
+    step_fn = make_train_step(model, config.loss, make_optimizer(config), ss_impl=config.runtime.ss_impl)
     picture = source.batch(2**40, 1) if primary else None  # a fixed snippet, from a step no run reaches
     writer = _summary_writer(workdir / "tensorboard", purge_step=start + 1 if start else None) if primary else None
     last: dict = {}
@@ -372,7 +352,7 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
     bar = tqdm(total=config.steps, initial=start, desc="train", unit="step", disable=not (show_progress and primary),
                dynamic_ncols=True)
     rows = process_rows(config.batch_size) if jax.process_count() > 1 else None
-    batches = Prefetcher(source, range(start, config.steps), config.batch_size, depth=config.data.prefetch, rows=rows)
+    batches = Prefetcher(source, range(start, config.steps), config.batch_size, depth=config.runtime.prefetch, rows=rows)
     pending = _Pending()
     alone = jax.process_count() == 1
     try:
@@ -383,14 +363,14 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
                 pending.add(step, metrics)
                 n_last += 1
                 bar.update(1)
-                log_now = step % config.log_every == 0 or step == config.steps
-                image_now = step % config.image_every == 0 or step == config.steps
-                save_now = step % config.checkpoint_every == 0
+                log_now = step % config.runtime.log_every == 0 or step == config.steps
+                image_now = step % config.runtime.image_every == 0 or step == config.steps
+                save_now = step % config.runtime.checkpoint_every == 0
                 # Alone, a SIGINT is acted on at once; with others, at a step all of them look at.
                 if not (log_now or image_now or save_now or (stop["signum"] and alone)):
                     continue
                 values = pending.check()  # the one host sync: raises at the first non-finite step
-                stopping = bool(stop["signum"]) if alone else _anyone(bool(stop["signum"])) if log_now else False
+                stopping = bool(stop["signum"]) if alone else anyone(bool(stop["signum"])) if log_now else False
                 if log_now:
                     now = time.perf_counter()
                     values["steps_per_s"] = n_last / max(now - t_last, 1e-9)
@@ -403,7 +383,7 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
                             writer.add_scalar(f"train/{name}", v, step)
                         bar.set_postfix(loss=f"{values['loss']:.4f}", sps=f"{values['steps_per_s']:.2f}")
                 if image_now and primary:
-                    depth = predict_depths(model, _local(state.params), picture["images"][:, 1],
+                    depth = predict_depths(model, local_copy(state.params), picture["images"][:, 1],
                                            picture["semantics"][:, 1], batch_size=1)[0]
                     _depth_picture(workdir / "images" / f"depth_{step:07d}.png", picture["images"][0, 1], depth)
                 if save_now:

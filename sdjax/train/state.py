@@ -1,4 +1,5 @@
-"""The training state pytree and how it is built from a config."""
+"""The training state pytree and how it, the networks and the optimizer are built from a
+config."""
 
 from __future__ import annotations
 
@@ -38,9 +39,15 @@ def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
     return optax.adam(lr, b1=config.b1, b2=config.b2)
 
 
+def build_model(config: TrainConfig) -> tuple[Model, dict]:
+    """The run's networks and their initial parameters (``sdjax.models.init_model`` with the
+    config's networks, seed and ``runtime.conv_impl``)."""
+    return init_model(config.depth, config.pose, seed=config.seed, conv_impl=config.runtime.conv_impl)
+
+
 def create(config: TrainConfig) -> tuple[Model, TrainState]:
     """Initialises both networks (seeded by ``config.seed``) and the optimizer state."""
-    model, params = init_model(config)
+    model, params = build_model(config)
     state = TrainState(params=params, opt_state=make_optimizer(config).init(params), step=jnp.zeros((), jnp.int32),
                        key=jax.random.key_data(jax.random.key(config.seed + 1)))
     return model, state

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from sdjax.config import override
 from sdjax import geometry as G
 from sdjax.data import pipeline as P
 from sdjax.data.kitti import DataError, KittiRaw, open_layout, read_split
@@ -186,7 +187,7 @@ def test_training_on_kitti_reports_skipped_snippets(kitti_copy, tmp_path, capsys
     KittiRaw(kitti_copy).image_path(lines[0].folder, lines[0].frame - 1, "l").write_bytes(b"broken")
     data = dataclasses.replace(TINY.data, source="kitti", root=str(kitti_copy), split=str(kitti_copy / "splits" / "synthetic"),
                                on_error="skip")
-    config = dataclasses.replace(TINY, steps=3, batch_size=2, checkpoint_every=100, data=data)
+    config = dataclasses.replace(override(TINY, ["steps=3", "batch_size=2", "runtime.checkpoint_every=100"]), data=data)
     with pytest.warns(UserWarning, match="skipping"):
         last = train(config, tmp_path / "run", show_progress=False)
     assert last["step"] == 3 and np.isfinite(last["loss"])

@@ -8,8 +8,8 @@ import pytest
 from sdjax.cli import main
 from sdjax.data.synthetic.export import export
 
-SMALL = ["steps=2", "batch_size=2", "height=48", "width=160", "depth.width=0.125", "pose_width=0.125",
-         "checkpoint_every=2", "log_every=1", "image_every=2"]
+SMALL = ["steps=2", "batch_size=2", "height=48", "width=160", "depth.width=0.125", "pose.width=0.125",
+         "runtime.checkpoint_every=2", "runtime.log_every=1", "runtime.image_every=2"]
 
 
 @pytest.fixture(scope="module")

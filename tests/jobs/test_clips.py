@@ -11,11 +11,12 @@ from sdjax.data.errors import DataError
 from sdjax.data.synthetic.export import export
 from sdjax.evaluation import depth as D
 from sdjax.jobs import clips as C
-from sdjax.models import init_model
+from sdjax.train import build_model
 from tests.train.tiny import TINY
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "kitti_real"
 MAP_FREE = dataclasses.replace(TINY, data=dataclasses.replace(TINY.data, semantics="none"))
+SIZE = (TINY.height, TINY.width)
 
 
 @pytest.fixture(scope="module")
@@ -64,18 +65,18 @@ def test_scores_of_a_model_and_of_the_baselines(world, tmp_path):
     want = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="garg", scaling="median")
     assert constant["abs_rel"] == pytest.approx(want["abs_rel"]) and 0.1 < constant["abs_rel"] < 1
     assert Path(constant["figure"]).is_file()
-    model, params = init_model(MAP_FREE)
-    r = C.score_depth(model, params, clip, gts, figure=tmp_path / "model.png")
+    model, params = build_model(MAP_FREE)
+    r = C.score_depth(model, params, clip, gts, size=SIZE, figure=tmp_path / "model.png")
     assert r["images"] == 7 and np.isfinite(r["abs_rel"]) and Path(r["figure"]).is_file()
-    dual, dual_params = init_model(TINY)
+    dual, dual_params = build_model(TINY)
     with pytest.raises(ValueError, match="map-free"):
-        C.score_depth(dual, dual_params, clip, gts)
+        C.score_depth(dual, dual_params, clip, gts, size=SIZE)
     odo = world["odo"]
     T = odo.trajectory()
     assert T.shape == (7, 4, 4)
     base = C.mean_odometry(odo)
     assert base["ate_5_mean"] >= 0 and "trajectory" not in base
-    pose = C.score_pose(model, params, odo, figure=tmp_path / "trajectory.png")
+    pose = C.score_pose(model, params, odo, size=SIZE, figure=tmp_path / "trajectory.png")
     # The untrained pose net (a zero head: no motion) is worse than mean odometry.
     assert pose["ate_5_mean"] > base["ate_5_mean"] and Path(pose["figure"]).is_file()
 

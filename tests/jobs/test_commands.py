@@ -14,7 +14,8 @@ from sdjax.evaluation.pose import write_kitti
 from sdjax.train import Checkpoints, create, train
 from tests.train.tiny import TINY
 
-CONFIG = dataclasses.replace(TINY, steps=300, lr=1e-3, checkpoint_every=300, log_every=50,
+CONFIG = dataclasses.replace(TINY, steps=300, lr=1e-3,
+                             runtime=dataclasses.replace(TINY.runtime, checkpoint_every=300, log_every=50),
                              data=dataclasses.replace(TINY.data, train_drives=4, frames_per_drive=12, flip=False,
                                                       color_jitter=False))
 

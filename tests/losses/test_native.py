@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sdjax.config import RuntimeConfig
 from sdjax import _native, cli
 from sdjax import semantics as sem
 from sdjax.losses import ObjectiveConfig, native, objective, smoothed_label_distance
@@ -81,10 +82,8 @@ def test_the_objective_is_the_same_with_either_impl():
     depths = jnp.asarray(s.depths, jnp.float32) * 1.1
     out = {}
     for impl in ("xla", "native"):
-        cfg = ObjectiveConfig(ss_impl=impl)
-
-        def ss(depths, T, cfg=cfg):
-            return objective(s.images, depths, T, s.semantics, s.K, config=cfg)[1]["ss"]
+        def ss(depths, T, impl=impl):
+            return objective(s.images, depths, T, s.semantics, s.K, ss_impl=impl)[1]["ss"]
 
         out[impl] = jax.jit(jax.value_and_grad(ss, argnums=(0, 1)))(depths, T0)
     assert float(out["xla"][0]) > 0.01
@@ -104,8 +103,8 @@ def test_auto_takes_xla_for_float64_and_native_refuses_it():
 
 
 def test_unknown_impl_is_refused():
-    with pytest.raises(ValueError, match=r"ObjectiveConfig.ss_impl: expected one of \('auto', 'native', 'xla'\)"):
-        ObjectiveConfig(ss_impl="c++")
+    with pytest.raises(ValueError, match=r"runtime.ss_impl: expected one of \('auto', 'native', 'xla'\)"):
+        RuntimeConfig(ss_impl="c++")
     lt, ls, uv = _case(np.random.default_rng(0), 4, 4, 4, 4)
     with pytest.raises(ValueError, match="ss_impl: expected one of"):
         smoothed_label_distance(lt, ls, uv, impl="fast")
@@ -144,6 +143,6 @@ def test_without_the_kernel_auto_falls_back_and_native_says_why(failed_build, tm
     # The command line: bad input (exit 2) naming the option and the reason, no traceback.
     with pytest.raises(SystemExit) as exit_:
         cli.main(["train", "--config", "synthetic_small", "--workdir", str(tmp_path / "run"),
-                  "--set", "loss.ss_impl=native", "--no-progress"])
+                  "--set", "runtime.ss_impl=native", "--no-progress"])
     assert exit_.value.code == 2
     assert 'ss_impl="native": building label_distance.cc failed' in capsys.readouterr().err

@@ -11,7 +11,7 @@ from tests.train.tiny import TINY
 
 
 def test_jitted_functions_are_cached_on_the_model_and_do_not_keep_it_alive():
-    model, params = init_model(TINY)
+    model, params = init_model(TINY.depth, TINY.pose)
     images = np.random.default_rng(0).uniform(size=(3, TINY.height, TINY.width, 3)).astype(np.float32)
     labels = np.zeros(images.shape[:3], np.int32)
     depth = predict_depths(model, params, images, labels, batch_size=2)
@@ -27,7 +27,7 @@ def test_jitted_functions_are_cached_on_the_model_and_do_not_keep_it_alive():
 
 
 def test_bad_inputs_are_named():
-    model, params = init_model(TINY)
+    model, params = init_model(TINY.depth, TINY.pose)
     images = np.zeros((2, TINY.height, TINY.width, 3), np.float32)
     with pytest.raises(ValueError, match="needs `semantics`"):
         predict_depths(model, params, images)

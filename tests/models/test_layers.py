@@ -7,6 +7,7 @@ import pytest
 from flax import nnx
 from jax.test_util import check_grads
 
+from sdjax.config import RuntimeConfig
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
 from sdjax.models import onednn
@@ -70,15 +71,17 @@ def test_layers_keep_flax_parameters_and_reject_bad_options():
         L.Conv(3, 4, (3, 3), impl="cuda", rngs=nnx.Rngs(0))
     with pytest.raises(ValueError, match="SAME"):
         L.ConvTranspose(3, 4, (3, 3), strides=(2, 2), padding="VALID", rngs=nnx.Rngs(0))
-    with pytest.raises(ValueError, match="conv_impl"):
-        DepthNetConfig(conv_impl="mkldnn")
+    with pytest.raises(ValueError, match="conv_impl expected one of"):
+        DepthNet(DepthNetConfig(width=0.125), conv_impl="mkldnn", rngs=nnx.Rngs(0))
+    with pytest.raises(ValueError, match="runtime.conv_impl: expected one of"):
+        RuntimeConfig(conv_impl="mkldnn")
 
 
 def test_depth_network_fast_equals_xla_values_and_gradients():
     """The whole dual-encoder network, both implementations, the same parameters."""
-    cfg = DepthNetConfig(width=0.125, conv_impl="fast")
-    fast = DepthNet(cfg, rngs=nnx.Rngs(0))
-    plain = DepthNet(DepthNetConfig(width=0.125, conv_impl="xla"), rngs=nnx.Rngs(0))
+    cfg = DepthNetConfig(width=0.125)
+    fast = DepthNet(cfg, conv_impl="fast", rngs=nnx.Rngs(0))
+    plain = DepthNet(cfg, conv_impl="xla", rngs=nnx.Rngs(0))
     gf, pf = nnx.split(fast, nnx.Param)
     gp, pp = nnx.split(plain, nnx.Param)
     rng = np.random.default_rng(5)
@@ -99,7 +102,7 @@ def test_depth_network_fast_equals_xla_values_and_gradients():
 
 
 def test_auto_picks_onednn_or_the_fast_layers_on_cpu_and_xla_elsewhere(monkeypatch):
-    assert DepthNetConfig().conv_impl == "auto"
+    assert RuntimeConfig().conv_impl == "auto"
     on_cpu = "onednn" if jax.device_count() == 1 and onednn.available() else "fast"
     assert L.resolve_impl("auto") == (on_cpu if jax.default_backend() == "cpu" else "xla")
     assert L.describe_impl("auto").startswith(L.resolve_impl("auto"))

@@ -7,7 +7,7 @@ import pytest
 from flax import nnx
 
 from sdjax import geometry as G
-from sdjax.models import DepthNet, DepthNetConfig, PoseNet, count_params, poses_to_T_src_tgt
+from sdjax.models import DepthNet, DepthNetConfig, PoseNet, PoseNetConfig, count_params, poses_to_T_src_tgt
 
 
 def _abstract(cfg):
@@ -41,7 +41,7 @@ def test_shapes_at_any_size(size):
     for _ in range(3):
         expected.append((2, -(-expected[-1][1] // 2), -(-expected[-1][2] // 2)))
     assert [d.shape for d in disps] == expected
-    pose = PoseNet(0.25, rngs=nnx.Rngs(0))
+    pose = PoseNet(PoseNetConfig(width=0.25), rngs=nnx.Rngs(0))
     assert jax.eval_shape(pose, jnp.zeros((2, h, w, 9))).shape == (2, 2, 6)
 
 
@@ -110,12 +110,12 @@ def test_the_untrained_network_predicts_its_init_depth(mapping):
 
 def test_pose_head_starts_at_the_identity_and_scales_translation_and_rotation_apart():
     x = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 64, 96, 9)), jnp.float32)
-    np.testing.assert_array_equal(PoseNet(0.25, rngs=nnx.Rngs(0))(x), 0.0)
-    random_head = PoseNet(0.25, zero_init=False, translation_scale=1.0, rotation_scale=0.01, rngs=nnx.Rngs(0))
-    sfm = PoseNet(0.25, zero_init=False, translation_scale=0.01, rotation_scale=0.01, rngs=nnx.Rngs(0))
+    np.testing.assert_array_equal(PoseNet(PoseNetConfig(width=0.25), rngs=nnx.Rngs(0))(x), 0.0)
+    random_head = PoseNet(PoseNetConfig(width=0.25, zero_init=False, translation_scale=1.0, rotation_scale=0.01), rngs=nnx.Rngs(0))
+    sfm = PoseNet(PoseNetConfig(width=0.25, zero_init=False, translation_scale=0.01, rotation_scale=0.01), rngs=nnx.Rngs(0))
     a, b = np.asarray(random_head(x)), np.asarray(sfm(x))
     assert np.abs(a).max() > 0
     np.testing.assert_allclose(a[..., :3], 100 * b[..., :3], rtol=1e-5, atol=1e-9)
     np.testing.assert_allclose(a[..., 3:], b[..., 3:], rtol=1e-6)
-    with pytest.raises(ValueError, match="output factors"):
-        PoseNet(0.25, translation_scale=0.0, rngs=nnx.Rngs(0))
+    with pytest.raises(ValueError, match="translation_scale: must be positive"):
+        PoseNetConfig(width=0.25, translation_scale=0.0)

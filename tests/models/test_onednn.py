@@ -143,8 +143,8 @@ def test_layers_and_network_under_onednn_equal_xla():
     """Conv / ConvTranspose / the whole dual-encoder network: the same parameters, the same
     function and gradients under "onednn" as under "xla" (tiny levels take "fast")."""
     cfg = dict(width=0.125)
-    ours = DepthNet(DepthNetConfig(**cfg, conv_impl="onednn"), rngs=nnx.Rngs(0))
-    plain = DepthNet(DepthNetConfig(**cfg, conv_impl="xla"), rngs=nnx.Rngs(0))
+    ours = DepthNet(DepthNetConfig(**cfg), conv_impl="onednn", rngs=nnx.Rngs(0))
+    plain = DepthNet(DepthNetConfig(**cfg), conv_impl="xla", rngs=nnx.Rngs(0))
     assert {m.impl for _, m in nnx.iter_modules(ours) if isinstance(m, (L.Conv, L.ConvTranspose))} == {"onednn"}
     go, po = nnx.split(ours, nnx.Param)
     gp, pp = nnx.split(plain, nnx.Param)
@@ -218,11 +218,11 @@ def test_without_onednn_auto_falls_back_and_onednn_says_why(fresh_extension, tmp
     with pytest.raises(onednn.OneDNNUnavailable, match='conv_impl="onednn": no oneDNN headers'):
         L.resolve_impl("onednn")
     with pytest.raises(onednn.OneDNNUnavailable, match="no oneDNN headers"):
-        DepthNet(DepthNetConfig(width=0.125, conv_impl="onednn"), rngs=nnx.Rngs(0))
+        DepthNet(DepthNetConfig(width=0.125), conv_impl="onednn", rngs=nnx.Rngs(0))
     # The command line: bad input (exit 2) naming the option and the reason, no traceback.
     with pytest.raises(SystemExit) as exit_:
         cli.main(["train", "--config", "synthetic_small", "--workdir", str(tmp_path / "run"),
-                  "--set", "depth.conv_impl=onednn", "--no-progress"])
+                  "--set", "runtime.conv_impl=onednn", "--no-progress"])
     assert exit_.value.code == 2
     assert 'conv_impl="onednn": no oneDNN headers' in capsys.readouterr().err
 

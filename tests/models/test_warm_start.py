@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from sdjax.models.model import init_model, predict_disparities
+from sdjax.models.model import init_model as _init_model, predict_disparities
 from sdjax.models.warm_start import transfer
 from tests.train.tiny import TINY
 
@@ -16,6 +16,10 @@ RGB = dataclasses.replace(TINY, data=dataclasses.replace(TINY.data, semantics="n
 
 def _with_seed(config, seed):
     return dataclasses.replace(config, seed=seed)
+
+
+def init_model(config):
+    return _init_model(config.depth, config.pose, seed=config.seed)
 
 
 def _leaves(tree):
@@ -93,7 +97,7 @@ def test_a_different_width_is_an_error_naming_the_layer():
 
 
 def test_a_different_pose_width_is_an_error_naming_the_pose_layer():
-    _, source = init_model(dataclasses.replace(TINY, pose_width=0.25))
+    _, source = init_model(dataclasses.replace(TINY, pose=dataclasses.replace(TINY.pose, width=0.25)))
     _, target = init_model(TINY)
     with pytest.raises(ValueError, match=r"layer pose/.*shape"):
         transfer(source, target, source_depth=TINY.depth, target_depth=TINY.depth)

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
+from sdjax.config import override
 from sdjax.cli import main
 from sdjax.data.errors import DataError
 from sdjax.data.io import read_image
@@ -175,7 +176,7 @@ def test_a_torn_metrics_line_is_dropped_with_a_warning(tmp_path):
 
 
 def test_rerunning_a_finished_run_reports_its_last_metrics(tmp_path):
-    config = dataclasses.replace(TINY, steps=2, checkpoint_every=2)
+    config = override(TINY, ["steps=2", "runtime.checkpoint_every=2"])
     first = train(config, tmp_path, show_progress=False)
     again = train(config, tmp_path, show_progress=False)
     assert again["already_done"] and again["step"] == 2 and again["loss"] == first["loss"]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from sdjax.cli import main
-from sdjax.config import load_config
+from sdjax.config import load_config, override
 from sdjax.data.errors import DataError
 from sdjax.data.kitti import read_poses
 from sdjax.errors import ArgumentError
@@ -44,7 +44,7 @@ GT = read_poses(resources.files("sdjax.data.trajectories") / "09.txt")[:40]
 # --- lost -------------------------------------------------------------------------------------
 
 def test_resuming_with_another_network_is_refused_and_nothing_is_moved(tmp_path):
-    run = dataclasses.replace(TINY, steps=2, checkpoint_every=1)
+    run = override(TINY, ["steps=2", "runtime.checkpoint_every=1"])
     train(run, tmp_path, show_progress=False)
     metrics = (tmp_path / "metrics.jsonl").read_text()
     wider = dataclasses.replace(run, steps=4, depth=dataclasses.replace(run.depth, width=0.25))

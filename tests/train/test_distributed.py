@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from sdjax.cli import main
-from sdjax.jobs import ProcessFailed, launch_local
-from sdjax.jobs.train import HEARTBEAT_TIMEOUT_S, free_port
+from sdjax.train.distributed import ProcessFailed, launch_local
+from sdjax.train.distributed import HEARTBEAT_TIMEOUT_S, free_port
 from tests.train.test_loop import ROOT, _cli, _final_params, _signal_after_step
 from tests.train.tiny import CONFIG_FILE
 
@@ -72,7 +72,7 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tm
             np.testing.assert_allclose(rb[key], ra[key], rtol=1e-6, atol=1e-9, err_msg=f"step {ra['step']} {key}")
     step_a, _, params_a = _final_params(tmp_path / "one")
     step_b, meta, params_b = _final_params(run)
-    assert step_a == step_b == 12 and meta["data_position"] == 12
+    assert step_a == step_b == meta["step"] == 12
     for pa, pb in zip(jax.tree.leaves(params_a), jax.tree.leaves(params_b)):
         np.testing.assert_allclose(pb, pa, rtol=1e-6, atol=1e-7)
     # Process 0 alone wrote the logs; process 1's output went to its log file.

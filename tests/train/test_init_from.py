@@ -7,12 +7,12 @@ import jax
 import numpy as np
 import pytest
 
+from sdjax.config import override
 from sdjax.cli import main
-from sdjax.models import init_model
-from sdjax.train import load_trained, train
+from sdjax.train import build_model, load_trained, train
 from tests.train.tiny import TINY
 
-SOURCE = dataclasses.replace(TINY, steps=2, checkpoint_every=2)
+SOURCE = override(TINY, ["steps=2", "runtime.checkpoint_every=2"])
 #: One step of a new run: the same program as SOURCE's (compiled once, then cached).
 ONE = dataclasses.replace(SOURCE, steps=1, seed=7)
 MAP_FREE = dataclasses.replace(ONE, data=dataclasses.replace(ONE.data, semantics="none"))
@@ -50,7 +50,7 @@ def test_a_new_run_starts_from_the_checkpoints_weights_not_its_step(source_run, 
     record = json.loads((workdir / "init_from.json").read_text())
     assert record["step"] == 2 and record["notes"] == [] and record["source_config"]["steps"] == 2
     # The seed-7 run's own initialisation is far from the checkpoint: the test above can fail.
-    _, fresh = init_model(ONE)
+    _, fresh = build_model(ONE)
     assert sum(np.abs(v - src[k]).max() > 10 * MOVED for k, v in _leaves(fresh).items()) > len(src) // 3
 
 

@@ -7,7 +7,7 @@ import numpy as np
 from sdjax.data.pipeline import SyntheticSource
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
 from sdjax.models import predict_depths
-from sdjax.train import create, make_train_step, shard
+from sdjax.train import create, make_optimizer, make_train_step, shard
 from tests.train.tiny import TINY
 
 STEPS = 300
@@ -35,7 +35,7 @@ def test_training_lowers_the_loss_and_the_held_out_depth_error():
     val = make_split("val", SplitSpec(1, 12, CONFIG.height, CONFIG.width), semantic_noise=d.semantic_noise)[0]
     held_out = [val.frame(i) for i in range(val.length)]
     model, state = create(CONFIG)
-    step = make_train_step(model)
+    step = make_train_step(model, CONFIG.loss, make_optimizer(CONFIG))
     untrained = _abs_rel(model, state.params, held_out)
     losses = []
     for k in range(STEPS):

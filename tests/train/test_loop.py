@@ -69,7 +69,7 @@ def test_resume_after_sigkill_is_exact(tmp_path):
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     step_a, meta, params_a = _final_params(tmp_path / "full")
     step_b, _, params_b = _final_params(tmp_path / "killed")
-    assert step_a == step_b == 12 and meta["data_position"] == 12
+    assert step_a == step_b == meta["step"] == 12
     for a, b in zip(jax.tree.leaves(params_a), jax.tree.leaves(params_b)):
         np.testing.assert_array_equal(a, b)  # bit-identical on CPU
     steps = [json.loads(x)["step"] for x in (tmp_path / "killed" / "metrics.jsonl").read_text().splitlines()]
@@ -106,7 +106,7 @@ def test_damaged_latest_checkpoint_falls_back_with_a_warning(tmp_path):
 
 def test_training_after_a_damaged_checkpoint_saves_the_redone_step_and_inference_falls_back(tmp_path):
     run = tmp_path / "run"
-    train(dataclasses.replace(TINY, steps=4, checkpoint_every=1), run, show_progress=False)
+    train(override(TINY, ["steps=4", "runtime.checkpoint_every=1"]), run, show_progress=False)
     for f in (run / "checkpoints" / "4" / "state").rglob("*"):
         if f.is_file():
             f.write_bytes(b"garbage")
@@ -114,7 +114,7 @@ def test_training_after_a_damaged_checkpoint_saves_the_redone_step_and_inference
         _, _, _, step = load_trained(run)
     assert step == 3
     with pytest.warns(UserWarning, match="could not be restored"):
-        last = train(dataclasses.replace(TINY, steps=4, checkpoint_every=1), run, show_progress=False)
+        last = train(override(TINY, ["steps=4", "runtime.checkpoint_every=1"]), run, show_progress=False)
     assert last["step"] == 4
     _, _, _, step = load_trained(run)  # no warning: step 4 was saved again
     assert step == 4
@@ -154,7 +154,8 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
     ("lr=inf", "config lr: must be positive and finite"),
     ("loss.w_ss=nan", "w_ss: must be a finite number"),
     ("seed=-1", "config seed: must be an integer >= 0"),
-    ("pose_width=nan", "config pose_width: must be positive and finite"),
+    ("pose.width=nan", "PoseNetConfig.width: must be positive and finite"),
+    ("pose_width=0.5", "this field is now pose.width"),
     ("width=100000", "at most 4096 a side"),
     ("depth.width=nan", "DepthNetConfig.width: must be positive and finite"),
     ("data.semantic_noise=nan", "data.semantic_noise: must be a finite number"),
@@ -205,7 +206,7 @@ def test_a_signal_at_any_moment_exits_cleanly_and_the_run_resumes(tmp_path, mome
     config_file.write_text(CONFIG_FILE)
     env = dict(os.environ, JAX_ENABLE_X64="0")
     # A checkpoint every step: a signal after a step lands while its checkpoint is being saved.
-    argv = _cli(tmp_path / "run", config_file, "--set", "checkpoint_every=1")
+    argv = _cli(tmp_path / "run", config_file, "--set", "runtime.checkpoint_every=1")
     run = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "run" / "metrics.jsonl"
     if moment == "during a checkpoint's save":

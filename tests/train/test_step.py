@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from sdjax.data.pipeline import SyntheticSource
-from sdjax.train import NonFiniteError, check_finite, create, make_train_step, shard
+from sdjax.train import NonFiniteError, check_finite, create, make_optimizer, make_train_step, shard
 from tests.train.tiny import TINY
 
 
@@ -22,7 +22,7 @@ def _setup():
     d = TINY.data
     source = SyntheticSource(seed=0, drives=d.train_drives, frames=d.frames_per_drive, height=TINY.height,
                              width=TINY.width, semantic_noise=d.semantic_noise)
-    return model, make_train_step(model), source
+    return model, make_train_step(model, TINY.loss, make_optimizer(TINY)), source
 
 
 def test_one_step_runs_changes_params_and_reports_finite_metrics():
@@ -89,7 +89,7 @@ def test_batch_is_a_pure_function_of_the_step():
 SHARDED = textwrap.dedent('''
     import dataclasses, json, jax, numpy as np
     from sdjax.data.pipeline import SyntheticSource
-    from sdjax.train import create, make_train_step, shard
+    from sdjax.train import create, make_optimizer, make_train_step, shard
     from tests.train import tiny
     # The auto-mask and the mask M are hard selections: a float rounding that differs
     # between one and two devices can flip a near-tie pixel and move the loss by that
@@ -97,7 +97,7 @@ SHARDED = textwrap.dedent('''
     TINY = dataclasses.replace(tiny.TINY, loss=dataclasses.replace(tiny.TINY.loss, automask=False, semantic_mask=False))
     assert jax.device_count() == 2, jax.devices()
     model, _ = create(TINY)
-    step = make_train_step(model)
+    step = make_train_step(model, TINY.loss, make_optimizer(TINY))
     src = SyntheticSource(seed=0, drives=2, frames=8, height=TINY.height, width=TINY.width, semantic_noise=0.5)
     out = {}
     for name, devices in (("one", jax.devices()[:1]), ("two", jax.devices())):

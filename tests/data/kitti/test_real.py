@@ -128,8 +128,8 @@ def test_map_free_config_turns_every_semantic_part_off():
 
 def _real_config(name: str, tmp_path: Path, root: Path, lines: list[str], *extra: str):
     return load_config(name, ["data.semantics=none", f"data.root={root}", f"data.split={_split(tmp_path, lines)}",
-                              "height=64", "width=208", "batch_size=2", "depth.width=0.125", "pose_width=0.125",
-                              "data.workers=1", "log_every=1", "checkpoint_every=1000", "image_every=1000", *extra])
+                              "height=64", "width=208", "batch_size=2", "depth.width=0.125", "pose.width=0.125",
+                              "runtime.workers=1", "runtime.log_every=1", "runtime.checkpoint_every=1000", "runtime.image_every=1000", *extra])
 
 
 def test_map_free_training_runs_on_both_real_layouts(tmp_path, capsys):
