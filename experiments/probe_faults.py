@@ -35,9 +35,9 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from sdjax.data.kitti import KittiRaw, read_poses, read_split
+from sdjax.data.kitti import KittiRaw, read_split
+from sdjax.data.trajectory import read_poses, write_kitti, write_tum
 from sdjax.data.synthetic.export import export
-from sdjax.evaluation import write_kitti, write_tum
 
 TINY = ["--config", "synthetic_small", "--set", "height=32", "--set", "width=96", "--set", "batch_size=2",
         "--set", "depth.width=0.125", "--set", "pose.width=0.125", "--set", "runtime.log_every=1",

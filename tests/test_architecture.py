@@ -1,8 +1,8 @@
 """The import picture of docs/architecture.md, checked: each package imports only the
 floors below it, and no sdjax import hides inside a function.
 
-Read from the source with ``ast`` (so an import that only runs on some path counts too);
-imports under ``if TYPE_CHECKING:`` are for annotations and do not count.
+Read from the source with ``ast`` (so an import that only runs on some path counts too,
+and one under ``if TYPE_CHECKING:`` for annotations counts as well: no upward arrow at all).
 """
 
 import ast
@@ -48,10 +48,6 @@ def _module_name(path: Path) -> str:
 def _imports(tree: ast.AST):
     """``(imported sdjax module, inside a function?)`` for every runtime import."""
     def visit(node, in_function):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            for child in node.orelse:
-                yield from visit(child, in_function)
-            return
         if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "sdjax":
             names = [f"sdjax.{a.name}" for a in node.names] if node.module == "sdjax" else [node.module]
             for n in names:
@@ -89,6 +85,51 @@ def test_metrics_and_training_do_not_import_each_other():
             assert not parts & {"train", "jobs", "models", "data"}, f"{module} imports {parts}: metrics must stay pure"
         if _part(module) == "train":
             assert not parts & {"evaluation", "jobs"}, f"{module} imports {parts}: training must not use evaluation"
+
+
+def test_the_networks_know_nothing_of_a_training_run():
+    for module, imports in GRAPH.items():
+        if _part(module) == "models":
+            bad = {m for m, _ in imports if _part(m) in ("config", "train", "losses", "data", "jobs")}
+            assert not bad, f"{module} imports {sorted(bad)}: a Model holds its networks' configs only"
+
+
+#: Code with one home: the JAX calls of multi-device and multi-process work, and the
+#: trajectory file formats' readers and writers, are used or defined nowhere else.
+DISTRIBUTED_CALLS = {"distributed", "process_index", "process_count", "make_mesh"}
+TRAJECTORY_FUNCTIONS = {"read_poses", "read_trajectory", "read_tum", "read_matched", "write_kitti", "write_tum",
+                        "trajectory_format"}
+
+
+def _strays(tree: ast.AST) -> list[str]:
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "jax" \
+                and node.attr in DISTRIBUTED_CALLS:
+            found.append(f"jax.{node.attr}")
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names = [a.name for a in node.names] + ([node.module] if isinstance(node, ast.ImportFrom) else [])
+            found += [f"import {n}" for n in names if n and "multihost" in n]
+        elif isinstance(node, ast.FunctionDef) and node.name in TRAJECTORY_FUNCTIONS:
+            found.append(f"def {node.name}")
+    return found
+
+
+def test_trajectories_and_processes_each_have_one_home():
+    homes = {"sdjax.train.distributed": "jax.", "sdjax.data.trajectory": "def "}
+    strays = []
+    for path in MODULES:
+        module = _module_name(path)
+        strays += [(module, s) for s in _strays(ast.parse(path.read_text()))
+                   if not (module in homes and s.startswith(homes[module]) or
+                           module == "sdjax.train.distributed" and s.startswith("import"))]
+    assert not strays, f"found outside sdjax.train.distributed / sdjax.data.trajectory: {strays}"
+
+
+def test_the_home_checker_sees_a_stray():
+    tree = ast.parse("import jax\nfrom jax.experimental import multihost_utils\nn = jax.process_count()\n"
+                     "def write_tum(p, T):\n    pass\n")
+    assert sorted(_strays(tree)) == ["def write_tum", "import multihost_utils", "jax.process_count"]
 
 
 def test_no_sdjax_import_inside_a_function():

@@ -191,33 +191,6 @@ def mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
     return np.repeat(T[None], len(rel), axis=0)
 
 
-def write_kitti(path, T_w_c: np.ndarray) -> Path:
-    """KITTI pose format: one row-major 3x4 matrix per line."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("".join(" ".join(f"{v:.9e}" for v in T[:3].ravel()) + "\n" for T in np.asarray(T_w_c)))
-    return path
-
-
-def _quaternion_xyzw(R: np.ndarray) -> np.ndarray:
-    """A rotation matrix as a unit quaternion ``(qx, qy, qz, qw)``, ``qw >= 0``."""
-    with jax.enable_x64(True):  # the file holds float64 poses
-        q = np.asarray(_matrix_to_quaternion(np.asarray(R, np.float64)))
-    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
-
-
-def write_tum(path, T_w_c: np.ndarray, timestamps=None) -> Path:
-    """TUM format: ``timestamp tx ty tz qx qy qz qw`` per line (10 Hz when not given)."""
-    T = np.asarray(T_w_c, np.float64)
-    times = np.arange(len(T)) * 0.1 if timestamps is None else np.asarray(timestamps)
-    q = _quaternion_xyzw(T[:, :3, :3])
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("".join(f"{t:.6f} " + " ".join(f"{v:.9f}" for v in (*x[:3, 3], *qq)) + "\n"
-                            for t, x, qq in zip(times, T, q)))
-    return path
-
-
 def format_table(results: dict[str, dict]) -> str:
     """A markdown table like the paper's Table 2 (plus the trajectory errors)."""
     lines = ["| sequence | ATE 5-frame (m) | ATE 3-frame (m) | trajectory ATE (m) | t_err (%) | r_err (deg/100 m) "

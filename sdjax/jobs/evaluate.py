@@ -24,10 +24,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
-from sdjax.data.kitti import (
-    GT_KINDS, KittiOdometry, KittiRaw, export_gt_depths, read_poses, read_split, read_trajectory, read_tum,
-    trajectory_format,
-)
+from sdjax.data import trajectory
+from sdjax.data.kitti import GT_KINDS, KittiOdometry, KittiRaw, export_gt_depths, read_split
 from sdjax.data.synthetic.dataset import SplitSpec, SyntheticDrive, make_split
 from sdjax.errors import ArgumentError
 from sdjax.outputs import Outputs, claim_file
@@ -331,39 +329,10 @@ def _kitti_poses(model, params, config, *, root, sequences, show_progress, **_) 
 #: What ``eval pose`` writes per sequence under ``out_dir``: ``<name><suffix>``.
 TRAJECTORY_FILES = ("_pred.txt", "_pred_tum.txt", "_gt.txt", "_gt_tum.txt", "_trajectory.png")
 
-#: The largest time difference at which a TUM pose matches a ground-truth one (evo's default).
-TUM_MAX_DIFF_S = 0.01
-
-
 def _file_poses(pred, gt) -> tuple[np.ndarray, np.ndarray]:
-    """The ground-truth and predicted poses ``T_w_c [M, 4, 4]`` of the frames ``pred`` has."""
-    formats = trajectory_format(pred), trajectory_format(gt)
-    if formats[0] != formats[1]:
-        raise ArgumentError(f"{{pred}} is in {formats[0].upper()} format but {{gt}} in {formats[1].upper()}; give "
-                            "both in one (KITTI poses have no timestamps to match TUM ones by)", pred=pred, gt=gt)
-    if formats[0] == "tum":  # match by timestamp, as evo does
-        t_pred, T_pred = read_tum(pred)
-        t_gt, T_gt = read_tum(gt)
-        nearest = np.abs(t_pred[:, None] - t_gt[None, :]).argmin(axis=1)
-        far = np.abs(t_gt[nearest] - t_pred) > TUM_MAX_DIFF_S
-        if far.any():
-            raise ArgumentError(f"{{pred}}: no pose of {{gt}} within {TUM_MAX_DIFF_S} s of timestamp "
-                                f"{t_pred[far.argmax()]:.6f} ({int(far.sum())} such)", pred=pred, gt=gt)
-        if len(set(nearest)) != len(nearest):
-            raise ArgumentError(f"{{pred}}: two poses match one pose of {{gt}} (timestamps closer than the "
-                                "ground truth's)", pred=pred, gt=gt)
-        frames = nearest
-    else:
-        frames, T_pred = read_trajectory(pred)
-        T_gt = read_poses(gt)
-    if frames is not None:  # kitti-odom-eval's 13 columns, or TUM: score against the frames it names
-        if frames[-1] >= len(T_gt):
-            raise ArgumentError(f"{{pred}} names frame {frames[-1]} but {{gt}} has {len(T_gt)} poses",
-                                pred=pred, gt=gt)
-        T_gt = T_gt[frames]
-    if len(T_pred) != len(T_gt):
-        raise ArgumentError(f"{{pred}} has {len(T_pred)} poses but {{gt}} has {len(T_gt)}; one pose per frame "
-                            "in both", pred=pred, gt=gt)
+    """The ground-truth and predicted poses ``T_w_c [M, 4, 4]`` of the frames ``pred`` has
+    (``trajectory.read_matched``), at least one 5-frame snippet of them."""
+    T_gt, T_pred = trajectory.read_matched(pred, gt)
     if len(T_pred) < P.MIN_POSES:
         raise ArgumentError(f"{{pred}}: {len(T_pred)} poses; at least {P.MIN_POSES} are needed (one 5-frame "
                             "snippet)", pred=pred)
@@ -381,7 +350,7 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
     kitti-odom-eval's and DF-VO's 13 (the frame index first, any increasing subset of
     ``gt``'s frames); or TUM's 8 (``timestamp tx ty tz qx qy qz qw``, with ``gt`` in TUM
     format too: each pose is matched to the ground truth's nearest timestamp, within
-    ``TUM_MAX_DIFF_S``). With ``data="kitti"`` the ground truth is camera 2's trajectory
+    ``trajectory.TUM_MAX_DIFF_S``). With ``data="kitti"`` the ground truth is camera 2's trajectory
     (``KittiOdometry.trajectory``). ``force`` replaces files under ``out_dir`` (or a
     ``json_path``) that sdjax did not write (``sdjax.outputs``); at least ``MIN_POSES``
     poses per sequence, and a ground truth that moves.
@@ -423,15 +392,15 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
         except ValueError as e:
             where = "{gt}" if pred is not None else f"{name}'s ground truth"
             raise ArgumentError(f"{where}: {str(e).removeprefix('evaluate_pose: ')}", gt=gt) from None
-        trajectory = r.pop("trajectory")
+        aligned = r.pop("trajectory")
         if out_dir:
             out = Path(out_dir)
-            r["trajectory_kitti"] = str(P.write_kitti(out / f"{name}_pred.txt", trajectory))
-            r["trajectory_tum"] = str(P.write_tum(out / f"{name}_pred_tum.txt", trajectory))
-            P.write_kitti(out / f"{name}_gt.txt", T_gt)
-            P.write_tum(out / f"{name}_gt_tum.txt", T_gt)
+            r["trajectory_kitti"] = str(trajectory.write_kitti(out / f"{name}_pred.txt", aligned))
+            r["trajectory_tum"] = str(trajectory.write_tum(out / f"{name}_pred_tum.txt", aligned))
+            trajectory.write_kitti(out / f"{name}_gt.txt", T_gt)
+            trajectory.write_tum(out / f"{name}_gt_tum.txt", T_gt)
             r["figure"] = str(trajectory_plot(out / f"{name}_trajectory.png",
-                                              {"ground truth": T_gt, "prediction (Sim(3)-aligned)": trajectory},
+                                              {"ground truth": T_gt, "prediction (Sim(3)-aligned)": aligned},
                                               title=f"{name}: ATE {r['ate_rmse']:.2f} m"))
             outputs.record(*(f"{name}{suffix}" for suffix in TRAJECTORY_FILES))
         results["sequences"][name] = r

@@ -6,11 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import jax
-
 from sdjax.config import TrainConfig
 from sdjax.train import train
-from sdjax.train.distributed import JOIN_TIMEOUT_S, join_cluster
+from sdjax.train.distributed import JOIN_TIMEOUT_S, is_primary, join_cluster
 
 
 def run_training(config: TrainConfig, workdir: str | Path, *, distributed: bool = False,
@@ -26,5 +24,5 @@ def run_training(config: TrainConfig, workdir: str | Path, *, distributed: bool 
     if distributed or coordinator is not None or num_processes is not None or process_id is not None:
         join_cluster(coordinator=coordinator, num_processes=num_processes, process_id=process_id,
                      join_timeout=join_timeout)
-    return train(config, workdir, show_progress=show_progress and jax.process_index() == 0, init_from=init_from,
+    return train(config, workdir, show_progress=show_progress and is_primary(), init_from=init_from,
                  force=force)

@@ -30,7 +30,7 @@ from sdjax.config import TrainConfig, from_dict, to_dict
 from sdjax.errors import ArgumentError
 from sdjax.models import Model
 from sdjax.train.state import TrainState, build_model
-from sdjax.train.distributed import barrier
+from sdjax.train.distributed import barrier, is_primary
 
 
 class Checkpoints:
@@ -94,7 +94,7 @@ class Checkpoints:
         n = 1
         while target.exists():
             target, n = aside / f"{step}.{n}", n + 1
-        if jax.process_index() == 0:  # one mover; the others wait for it, then all look again
+        if is_primary():  # one mover; the others wait for it, then all look again
             aside.mkdir(exist_ok=True)
             shutil.move(str(self.directory / str(step)), target)
         barrier(f"damaged checkpoint {step} moved aside")

@@ -44,6 +44,17 @@ def is_primary() -> bool:
     return jax.process_index() == 0
 
 
+def single_process() -> bool:
+    """Whether the run has one process (no cluster joined)."""
+    return jax.process_count() == 1
+
+
+def own_name(stem: str, suffix: str) -> str:
+    """A file name for what each process writes of its own: ``stem + suffix`` on process 0,
+    ``stem.process_<i> + suffix`` on the others."""
+    return stem + suffix if is_primary() else f"{stem}.process_{jax.process_index()}{suffix}"
+
+
 def local_copy(tree):
     """This process's copy of replicated arrays (a picture is drawn by process 0 alone)."""
     return jax.tree.map(lambda x: x.addressable_data(0), tree)

@@ -51,7 +51,8 @@ from sdjax.models import predict_depths
 from sdjax.losses import native
 from sdjax.models.layers import describe_impl
 from sdjax.models.warm_start import transfer
-from sdjax.train.distributed import anyone, is_primary, local_copy, mesh, process_rows, replicate, shard_batch
+from sdjax.train.distributed import (anyone, is_primary, local_copy, mesh, own_name, process_rows, replicate,
+                                     shard_batch, single_process)
 from sdjax.train.state import create, make_optimizer
 from sdjax.train.step import check_finite, make_train_step
 from sdjax.visual import depth_colour, to_uint8, write_rgb
@@ -158,7 +159,7 @@ def _report_skipped(source, workdir: Path, last: dict) -> None:
     if not skipped:
         return
     # Each process reads its own rows, so each has its own list.
-    name = "skipped.json" if is_primary() else f"skipped.process_{jax.process_index()}.json"
+    name = own_name("skipped", ".json")
     (workdir / name).write_text(json.dumps(skipped, indent=2))
     last["skipped_snippets"] = len(skipped)
     print(f"sdjax train: skipped {len(skipped)} unreadable snippet(s); see {workdir / name}")
@@ -351,10 +352,10 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
     t_last, n_last = time.perf_counter(), 0
     bar = tqdm(total=config.steps, initial=start, desc="train", unit="step", disable=not (show_progress and primary),
                dynamic_ncols=True)
-    rows = process_rows(config.batch_size) if jax.process_count() > 1 else None
+    alone = single_process()
+    rows = None if alone else process_rows(config.batch_size)
     batches = Prefetcher(source, range(start, config.steps), config.batch_size, depth=config.runtime.prefetch, rows=rows)
     pending = _Pending()
-    alone = jax.process_count() == 1
     try:
         with metrics_path.open("a") if primary else contextlib.nullcontext() as log:
             for k, host_batch in batches:

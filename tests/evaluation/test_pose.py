@@ -4,10 +4,9 @@ import cv2
 import numpy as np
 import pytest
 
-from sdjax.data.kitti import read_poses
 from sdjax.data.synthetic.world import load_kitti_poses
 from sdjax.evaluation import (align, ate_rmse, chain, evaluate_pose, kitti_errors, relative_poses, snippet_ate,
-                              umeyama, write_kitti, write_tum)
+                              umeyama)
 
 
 def _translation(x):
@@ -116,20 +115,6 @@ def test_evaluate_pose_counts_must_match():
 def test_chain_inverts_relative_poses():
     T = GT09[:30]
     np.testing.assert_allclose(T[0] @ chain(relative_poses(T)), T, atol=1e-9)
-
-
-def test_trajectory_files(tmp_path):
-    T = GT09[:20]
-    np.testing.assert_allclose(read_poses(write_kitti(tmp_path / "a.txt", T)), T, atol=1e-8)
-    rows = np.loadtxt(write_tum(tmp_path / "a_tum.txt", T))
-    assert rows.shape == (20, 8)
-    np.testing.assert_allclose(rows[:, 0], np.arange(20) * 0.1)
-    np.testing.assert_allclose(rows[:, 1:4], T[:, :3, 3], atol=1e-6)
-    for (qx, qy, qz, qw), R in zip(rows[:, 4:], T[:, :3, :3]):
-        axis_angle = cv2.Rodrigues(R)[0].ravel()
-        half = np.linalg.norm(axis_angle) / 2
-        np.testing.assert_allclose([qx, qy, qz], np.sin(half) * axis_angle / max(2 * half, 1e-12), atol=1e-6)
-        assert qw == pytest.approx(np.cos(half), abs=1e-6)
 
 
 def test_translation_angles_are_scale_free_and_see_a_sideways_motion():

@@ -10,7 +10,7 @@ import pytest
 
 from sdjax.cli import main
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
-from sdjax.evaluation.pose import write_kitti
+from sdjax.data.trajectory import write_kitti
 from sdjax.train import Checkpoints, create, train
 from tests.train.tiny import TINY
 

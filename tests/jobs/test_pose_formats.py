@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from sdjax.data.errors import DataError
-from sdjax.data.kitti import read_poses, read_tum
+from sdjax.data.trajectory import read_poses, read_tum, write_kitti, write_tum
 from sdjax.errors import ArgumentError
-from sdjax.evaluation import write_kitti, write_tum
 from sdjax.jobs import eval_pose
 
 

@@ -16,9 +16,9 @@ from sdjax.config import override
 from sdjax.cli import main
 from sdjax.data.errors import DataError
 from sdjax.data.io import read_image
-from sdjax.data.kitti import convert_labels, read_poses
+from sdjax.data.kitti import convert_labels
+from sdjax.data.trajectory import read_poses, write_kitti
 from sdjax.errors import ArgumentError
-from sdjax.evaluation import write_kitti
 from sdjax.jobs import eval_depth, eval_pose
 from sdjax.jobs.evaluate import load_disparities
 from sdjax.jobs.predict import _check_unique_names

@@ -17,9 +17,8 @@ import pytest
 from sdjax.cli import main
 from sdjax.config import load_config, override
 from sdjax.data.errors import DataError
-from sdjax.data.kitti import read_poses
+from sdjax.data.trajectory import read_poses, write_kitti
 from sdjax.errors import ArgumentError
-from sdjax.evaluation import write_kitti
 from sdjax.jobs import eval_depth, eval_pose, predict_files
 from sdjax.train import Checkpoints, create, train
 from tests.train.tiny import TINY

@@ -19,7 +19,7 @@ from importlib import resources
 import numpy as np
 
 from sdjax import semantics as sem
-from sdjax.data.kitti.layout import read_poses
+from sdjax.data.trajectory import read_poses
 
 # Materials (what the renderer's texture function switches on).
 MAT_ASPHALT, MAT_KERB, MAT_SIDEWALK, MAT_TERRAIN = 0, 1, 2, 3

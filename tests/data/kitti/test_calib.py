@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from sdjax.data.kitti import DataError, KittiOdometry, KittiRaw, read_calib_file, read_poses, read_split
+from sdjax.data.kitti import DataError, KittiOdometry, KittiRaw, read_calib_file, read_split
+from sdjax.data.trajectory import read_poses
 from sdjax.data.synthetic.export import T_CAM_VELO, R_CAM_VELO, rig
 from sdjax.data.synthetic.renderer import kitti_intrinsics
 from tests.data.conftest import H, W
