@@ -2,7 +2,7 @@
 
     python experiments/demo_seeds.py --workdir runs/demo_seeds --seeds 0 1 2
 
-Runs ``sdjax.jobs.main_job`` once per seed in ``<workdir>/seed<N>`` (the seed sets the
+Runs ``sdjax.jobs.run_demo`` once per seed in ``<workdir>/seed<N>`` (the seed sets the
 initialisation and the data order; the held-out drives and the baselines are the same for
 every seed), reusing a finished run and resuming an interrupted one, then writes
 ``<workdir>/seeds.md`` and ``seeds.json``: one row per seed, the mean ± std, the two
@@ -21,7 +21,7 @@ import numpy as np
 
 from sdjax import jobs
 from sdjax.config import load_config
-from sdjax.jobs.report import baselines
+from sdjax.jobs.demo import baselines
 
 #: Columns: (header, source file, key path, lower is better).
 COLUMNS = (
@@ -63,7 +63,7 @@ def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool
     results = _load(files)
     if results is None:
         sets = [f"seed={seed}"] + ([f"steps={steps}"] if steps else [])
-        jobs.main_job(out, load_config("synthetic_small", sets), show_progress=show_progress)
+        jobs.run_demo(out, load_config("synthetic_small", sets), show_progress=show_progress)
         results = _load(files)
         if results is None:
             raise RuntimeError(f"demo_seeds: the main job of seed {seed} left no readable results in {out}")

@@ -25,7 +25,7 @@ from sdjax.errors import ArgumentError
 from sdjax.outputs import claim_file
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs import eval_depth, eval_pose, main_job, predict_files, run_geometry_demo, run_training, save_json
+from sdjax.jobs import eval_depth, eval_pose, run_demo, predict_files, run_geometry_demo, run_training, save_json
 from sdjax.jobs.evaluate import DATA
 from sdjax.train import Interrupted, NonFiniteError
 from sdjax.train.distributed import ProcessFailed, launch_local
@@ -143,7 +143,7 @@ def _check_eval_flags(args: argparse.Namespace) -> None:
 
 def _demo(args: argparse.Namespace) -> int:
     config = load_config(args.config, args.set)
-    report = main_job(args.workdir, config, depth_drives=args.depth_drives, depth_frames=args.depth_frames,
+    report = run_demo(args.workdir, config, depth_drives=args.depth_drives, depth_frames=args.depth_frames,
                       pose_frames=args.pose_frames, show_progress=not args.no_progress, force=args.force)
     print(f"\nreport: {report}")
     return 0
@@ -300,7 +300,7 @@ def _predict(args: argparse.Namespace) -> int:
 # --- the parser, one builder per command ----------------------------------------------
 
 def _add_demo(sub) -> None:
-    d = _defaults(main_job)
+    d = _defaults(run_demo)
     p = sub.add_parser(
         "demo",
         help="the main job: train on the synthetic world, evaluate on held-out drives, write a report",

@@ -16,9 +16,10 @@ loads the checkpoint (``sdjax.train.load_trained``) and the data around them.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -61,6 +62,39 @@ def synthetic_drives(config, *, drives: int, frames: int) -> list[SyntheticDrive
     """The held-out test drives of the synthetic world at ``config``'s resolution and noise."""
     return make_split("test", SplitSpec(drives, frames, config.height, config.width),
                       semantic_noise=config.data.semantic_noise)
+
+
+@dataclasses.dataclass(eq=False)
+class TrainedRun:
+    """A run's checkpoint, read once, and the synthetic test frames it is scored on,
+    rendered once: what several evaluations of one run share (``run_demo`` scores depth,
+    pose and the baselines from one). ``eval_depth`` and ``eval_pose`` take one in place
+    of a checkpoint path."""
+
+    checkpoint: Path
+    model: Any
+    params: Any
+    config: Any
+    step: int
+    _rendered: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    @classmethod
+    def load(cls, checkpoint) -> "TrainedRun":
+        """``load_trained(checkpoint)`` (parameters only), kept with the path."""
+        model, params, config, step = load_trained(checkpoint)
+        return cls(Path(checkpoint), model, params, config, step)
+
+    def test_drives(self, *, drives: int, frames: int, show_progress: bool = False
+                    ) -> list[tuple[SyntheticDrive, list[dict]]]:
+        """``synthetic_drives`` with each drive's ``frames`` rendered (``drive.frame(i)``), on
+        first use for that size."""
+        key = (drives, frames)
+        if key not in self._rendered:
+            self._rendered[key] = [
+                (d, [d.frame(i) for i in tqdm(range(frames), desc=f"render test drive {k + 1}", unit="frame",
+                                              disable=not show_progress)])
+                for k, d in enumerate(synthetic_drives(self.config, drives=drives, frames=frames))]
+        return self._rendered[key]
 
 
 def _check_data(data: str) -> None:
@@ -178,18 +212,20 @@ def load_disparities(pred_disps, gts: Sequence[np.ndarray], *, gt="the ground tr
     return [1.0 / d for d in disps]
 
 
-def _synthetic_depth(model, params, config, *, drives, frames, bar, **_) -> dict:
-    frames_all = [d.frame(i) for d in synthetic_drives(config, drives=drives, frames=frames) for i in range(frames)]
+def _synthetic_depth(run: TrainedRun, *, drives, frames, bar, show_progress, **_) -> dict:
+    frames_all = [f for _, rendered in run.test_drives(drives=drives, frames=frames, show_progress=show_progress)
+                  for f in rendered]
     images = np.stack([f["rgb"] for f in frames_all])
     bar.total = len(images)
-    preds = list(predict_depths(model, params, images, np.stack([f["semantics"] for f in frames_all]), progress=bar))
+    preds = list(predict_depths(run.model, run.params, images, np.stack([f["semantics"] for f in frames_all]),
+                                progress=bar))
     return dict(preds=preds, gts=[f["depth"] for f in frames_all], images=images, crop="none",
                 semantics=[f["semantics_exact"] for f in frames_all], dynamic=[f["dynamic"] for f in frames_all],
                 source={"data": "synthetic test drives", "drives": drives, "frames": frames})
 
 
-def _kitti_depth(model, params, config, *, checkpoint, root, split, gt, bar, show_progress, force,
-                 **_) -> dict:
+def _kitti_depth(run: TrainedRun, *, root, split, gt, bar, show_progress, force, **_) -> dict:
+    model, params, config, checkpoint = run.model, run.params, run.config, run.checkpoint
     if not root:
         raise ArgumentError("data='kitti' needs {root:name} (the KITTI raw folder)", root=None)
     raw = KittiRaw(root, semantic_pattern=config.data.semantic_pattern or None)
@@ -228,7 +264,8 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
     """Depth metrics of a checkpoint (or of precomputed disparities); see the module docstring.
 
     Args:
-      checkpoint: a training workdir or its ``checkpoints/`` folder (or None with ``pred_disps``).
+      checkpoint: a training workdir or its ``checkpoints/`` folder, or a ``TrainedRun``
+        already loaded (or None with ``pred_disps``).
       data: ``"synthetic"`` or ``"kitti"`` (then ``root``: the KITTI raw folder, ``split``:
         the test split, ``gt``: its ground-truth ``.npz``, computed into the checkpoint
         folder when None).
@@ -266,13 +303,14 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
                    source={"predictions": str(pred_disps), "gt": str(gt)})
     else:
         _check_data(data)
-        model, params, config, step = load_trained(checkpoint)
+        run = checkpoint if isinstance(checkpoint, TrainedRun) else TrainedRun.load(checkpoint)
+        config = run.config
         bar = tqdm(desc="predict depth", unit="image", disable=not show_progress)
         gather = {"synthetic": _synthetic_depth, "kitti": _kitti_depth}[data]
-        got = gather(model, params, config, checkpoint=checkpoint, root=root, split=split, gt=gt, drives=drives,
-                     frames=frames, bar=bar, show_progress=show_progress, force=force)
+        got = gather(run, root=root, split=split, gt=gt, drives=drives, frames=frames, bar=bar,
+                     show_progress=show_progress, force=force)
         bar.close()
-        got["source"] |= {"checkpoint": str(checkpoint), "step": step}
+        got["source"] |= {"checkpoint": str(run.checkpoint), "step": run.step}
     preds, gts = got["preds"], got["gts"]
     crop = crop or got["crop"]
     gt_max = got.get("gt_max_depth")
@@ -296,17 +334,17 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
     return results
 
 
-def _synthetic_poses(model, params, config, *, drives, frames, show_progress, **_) -> dict:
+def _synthetic_poses(run: TrainedRun, *, drives, frames, show_progress, **_) -> dict:
     runs = {}
-    for k, drive in enumerate(synthetic_drives(config, drives=drives, frames=frames)):
-        images = [drive.frame(i)["rgb"] for i in tqdm(range(frames), desc=f"render + predict drive {k + 1}",
-                                                       unit="frame", disable=not show_progress)]
+    for k, (drive, rendered) in enumerate(run.test_drives(drives=drives, frames=frames, show_progress=show_progress)):
+        images = np.stack([f["rgb"] for f in rendered])
         runs[f"synthetic_{k + 1}"] = (drive.world.T_w_c.astype(np.float64),
-                                      predict_pair_poses(model, params, np.stack(images)))
+                                      predict_pair_poses(run.model, run.params, images))
     return runs
 
 
-def _kitti_poses(model, params, config, *, root, sequences, show_progress, **_) -> dict:
+def _kitti_poses(run: TrainedRun, *, root, sequences, show_progress, **_) -> dict:
+    model, params, config = run.model, run.params, run.config
     if not root:
         raise ArgumentError("data='kitti' needs {root:name} (the KITTI odometry folder)", root=None)
     odo = KittiOdometry(root)
@@ -378,13 +416,12 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
         source = {"predictions": str(pred), "gt": str(gt)}
     else:
         _check_data(data)
-        model, params, config, step = load_trained(checkpoint)
+        run = checkpoint if isinstance(checkpoint, TrainedRun) else TrainedRun.load(checkpoint)
         gather = {"synthetic": _synthetic_poses, "kitti": _kitti_poses}[data]
-        runs = gather(model, params, config, root=root, sequences=sequences, drives=drives, frames=frames,
-                      show_progress=show_progress)
+        runs = gather(run, root=root, sequences=sequences, drives=drives, frames=frames, show_progress=show_progress)
         source = ({"data": "synthetic test drives", "drives": drives, "frames": frames} if data == "synthetic"
                   else {"data": "kitti", "root": str(root)})
-        source |= {"checkpoint": str(checkpoint), "step": step}
+        source |= {"checkpoint": str(run.checkpoint), "step": run.step}
     results: dict = {"sequences": {}, **source}
     for name, (T_gt, pairs) in runs.items():
         try:

@@ -72,8 +72,8 @@ class ObjectiveConfig:
     # Which terms the auto-mask gates: "all" (sdjax's default: also L_ss, where a masked
     # pixel costs its un-warped value, and L_3D, where it drops out) or "img" (the paper:
     # L_img only). Objects moving with the camera look static: their labels and depths
-    # match at zero flow, so ungated L_ss and L_3D push them to infinity (main job: moving-
-    # object abs_rel 0.95, worse than a constant depth's 0.85).
+    # match at zero flow, so ungated L_ss and L_3D push them to infinity
+    # (docs/measurements.md, "The auto-mask's scope").
     automask_scope: str = "all"
     # L_ss over the two sources: "mean" (sdjax's default: minimum at the true geometry) or
     # "min" (the paper's Eq. 7; not minimised at the truth, see semantic_loss).

@@ -28,9 +28,9 @@ def point_error(points_tgt: ArrayLike, depth_src: ArrayLike, uv_src: ArrayLike, 
     ``relative``: divide by the mean depth of the two points,
     ``pe / ((z(P_t) + |z(P_hat)|) / 2)`` (floored at ``geometry.MIN_DEPTH``). In metres, a
     monocular network can lower ``pe`` at no cost to any other term by shrinking the whole
-    scene (depth and translation together: 0.018 at 0.05x against 0.364 at 1x on a
-    synthetic snippet), which drives depth to its floor; the relative error is invariant
-    to that scale and keeps the paper's geometry otherwise.
+    scene (depth and translation together), which drives depth to its floor; the relative
+    error is invariant to that scale and keeps the paper's geometry otherwise
+    (docs/measurements.md, "L_3D").
 
     Args:
       points_tgt: ``[h, w, 3]`` target points ``P_t`` (``backproject(depth_tgt, K)``).

@@ -121,16 +121,14 @@ def semantic_loss(labels_tgt: ArrayLike, labels_warped: ArrayLike, *, onehot_war
     ``L_img``. For labels that is not minimised by the true geometry: the sources are
     displaced in opposite directions by a depth or pose error, and with label noise and
     thin structures the minimum of two independent mismatch maps is *lower* after such a
-    displacement than at the truth (measured on a synthetic snippet, GT pose: 0.0479 at GT
-    depth, 0.0477 with every pixel at 100 m, 0.0468 at 0.5x; a 0.2 m sideways pose error
-    0.0446; the truth a local *maximum* along pitch). ``reduce="mean"`` (sdjax's default)
-    averages the sources and has its minimum at the truth along depth scale and every
-    pose axis (``tests/losses/test_landscape.py``); ``reduce="min"`` is the paper's form.
+    displacement than at the truth. ``reduce="mean"`` (sdjax's default) averages the
+    sources and has its minimum at the truth along depth scale and every pose axis
+    (``tests/losses/test_landscape.py``); ``reduce="min"`` is the paper's form. The
+    measurements: docs/measurements.md, "L_ss".
 
-    What it does not constrain: the forward speed, to within label noise. A 5 % error in
-    the forward translation moves label boundaries (which expand slowly from the focus
-    of expansion) by less than the noise moves them, and scores within 1 % of the truth;
-    the photometric term constrains it.
+    What it does not constrain: the forward speed, to within label noise (label
+    boundaries expand slowly from the focus of expansion, so a small forward error moves
+    them less than the noise does); the photometric term constrains it.
 
     Surrogates (for training), one of three per-source disagreement maps in [0, 1]:
 
@@ -149,9 +147,8 @@ def semantic_loss(labels_tgt: ArrayLike, labels_warped: ArrayLike, *, onehot_war
     and a pixel with none drops out of the mean; the mean is over the pixels counted, so
     pushing samples out of view lowers nothing. The paper's bracket says nothing about
     such samples; with border padding alone they count the border's labels, a mismatch
-    that a shorter forward motion or a larger depth removes (on a synthetic snippet 19 % of
-    the t+1 samples leave the image at the true motion, and the minimum moved to 1.25x
-    depth). Without ``valid`` every sample counts.
+    that a shorter forward motion or a larger depth removes, which moves the minimum off
+    the truth. Without ``valid`` every sample counts.
     Target pixels labelled ``ignore_label`` are left out of both means; a warped source
     label ``ignore_label`` counts as a disagreement in the exact form. The paper sums over
     pixels; here the sum is divided by the labelled pixel count.

@@ -5,14 +5,13 @@ ReLU after each), a 1x1 convolution to 6 numbers per adjacent pair, the spatial 
 output factors.
 
 SfMLearner multiplies all six outputs by 0.01 and starts from a random head. sdjax's
-defaults differ, each measured on the synthetic world (README, "the paper says / sdjax
-does"): the translation factor is 1 (rotation keeps 0.01), so the learned translation
-reaches metres per frame within a hundred steps and the depth network's fixed range
-(0.1-100 m) covers the scene (with 0.01 the translation crept to 0.012 m/frame in 600
-steps, the true 3 m nearest depth would have needed 0.034 m, below the 0.1 m floor, and
-7.5 % of the pixels sat there); the head starts at zero, so the first poses are exactly
-the identity whatever the factor; and the frames enter in [-1, 1] (SfMLearner's input
-range), not [0, 1].
+defaults differ: the translation factor is 1 (rotation keeps 0.01), so the learned
+translation reaches metres per frame quickly and the depth network's fixed range
+(0.1-100 m) covers the scene (with 0.01 the translation creeps, and a scene scaled to
+match it falls below the depth floor); the head starts at zero, so the first poses are
+exactly the identity whatever the factor; and the frames enter in [-1, 1] (SfMLearner's
+input range), not [0, 1]. The measurements: docs/measurements.md, "The pose network's
+outputs".
 
 Direction convention. Frames ``0, 1, 2 = t-1, t, t+1``. The network predicts, for each
 adjacent pair ``(k, k+1)``, the pose vector (``sdjax.geometry.pose_vec_to_mat``) of

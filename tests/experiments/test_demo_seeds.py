@@ -69,7 +69,7 @@ def test_a_damaged_results_file_reruns_that_seed_only(demo_seeds, tmp_path, monk
         (Path(workdir) / "eval_pose.json").write_text(json.dumps({"sequences": {"synthetic_1": {
             "ate_5_mean": 0.05, "ate_3_mean": 0.02, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}}}))
 
-    monkeypatch.setattr(demo_seeds.jobs, "main_job", fake_main_job)
+    monkeypatch.setattr(demo_seeds.jobs, "run_demo", fake_main_job)
     rows = {s: demo_seeds.run_seed(tmp_path, s, steps=None, show_progress=False) for s in (0, 1)}
     assert calls == [("seed1", 1)]
     assert rows[1]["pose"]["ate_5_mean"] == 0.05 and rows[0]["pose"]["ate_5_mean"] == 0.02

@@ -1,6 +1,7 @@
-"""The main job: train on the synthetic world, evaluate on held-out drives, write a report.
+"""The demo, the project's main job: train on the synthetic world, evaluate on held-out
+drives, write a report (``sdjax demo``).
 
-``main_job(workdir, config)`` trains (resuming if ``workdir`` holds a run), scores depth
+``run_demo(workdir, config)`` trains (resuming if ``workdir`` holds a run), scores depth
 against the dense ground truth of held-out drives next to a trivial baseline (a constant
 depth map, median-scaled like the model: what a network that learned nothing scores) and
 pose next to the paper's "Mean Odom." baseline (every step the mean ground-truth motion),
@@ -21,7 +22,7 @@ from matplotlib.figure import Figure
 
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs.evaluate import eval_depth, eval_pose, save_json, synthetic_drives
+from sdjax.jobs.evaluate import TrainedRun, eval_depth, eval_pose, save_json, synthetic_drives
 from sdjax.outputs import Outputs
 from sdjax.train import train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
@@ -64,19 +65,25 @@ def _loss_curve(metrics_path: Path, out: Path) -> Path:
     return out
 
 
-def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150) -> dict:
-    """The two trivial baselines of the main job's held-out drives, as ``main_job`` scores them:
+def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
+              run: TrainedRun | None = None) -> dict:
+    """The two trivial baselines of the demo's held-out drives, as ``run_demo`` scores them:
     ``{"depth": constant depth (median-scaled), "pose": the "Mean Odom." baseline}``.
 
     They depend on the resolution, the label noise and the drive sizes, not on the seed
-    (the test drives are fixed).
+    (the test drives are fixed). With ``run``, its rendered test drives are used (the
+    demo renders them once).
     """
-    frames = [d.frame(i) for d in synthetic_drives(config, drives=depth_drives, frames=depth_frames)
-              for i in range(depth_frames)]
+    if run is None:
+        frames = [d.frame(i) for d in synthetic_drives(config, drives=depth_drives, frames=depth_frames)
+                  for i in range(depth_frames)]
+        (drive,) = synthetic_drives(config, drives=1, frames=pose_frames)
+    else:
+        frames = [f for _, rendered in run.test_drives(drives=depth_drives, frames=depth_frames) for f in rendered]
+        ((drive, _),) = run.test_drives(drives=1, frames=pose_frames)
     gts = [f["depth"] for f in frames]
     constant = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none",
                                 dynamic=[f["dynamic"] for f in frames])
-    (drive,) = synthetic_drives(config, drives=1, frames=pose_frames)
     T_gt = drive.world.T_w_c.astype(np.float64)
     mean_odom = P.evaluate_pose(T_gt, P.mean_odometry(T_gt))
     mean_odom.pop("trajectory")
@@ -88,7 +95,7 @@ REPORT_FILES = ("report.md", "eval_depth.json", "eval_pose.json", "baselines.jso
 REPORT_FOLDERS = ("figures",)
 
 
-def main_job(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
+def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
              show_progress: bool = True, force: bool = False) -> Path:
     """Runs the whole job; returns the path of ``report.md``. Before training, the workdir
     is checked for files of the report that sdjax did not write (``sdjax.outputs``; replaced
@@ -101,11 +108,12 @@ def main_job(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
     last = train(config, workdir, show_progress=show_progress, force=force)
     train_s = time.perf_counter() - t0
     figures = workdir / "figures"
-    depth = eval_depth(workdir, drives=depth_drives, frames=depth_frames, figure=figures / "depth.png",
+    run = TrainedRun.load(workdir)  # one restore, one rendering of the test drives, for every score below
+    depth = eval_depth(run, drives=depth_drives, frames=depth_frames, figure=figures / "depth.png",
                        json_path=workdir / "eval_depth.json", show_progress=show_progress)
-    pose = eval_pose(workdir, frames=pose_frames, out_dir=figures, json_path=workdir / "eval_pose.json",
+    pose = eval_pose(run, frames=pose_frames, out_dir=figures, json_path=workdir / "eval_pose.json",
                      show_progress=show_progress)
-    base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_frames=pose_frames)
+    base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_frames=pose_frames, run=run)
     constant, mean_odom = base["depth"], base["pose"]
     save_json(workdir / "baselines.json", base)
     curve = _loss_curve(workdir / "metrics.jsonl", figures / "loss.png")
