@@ -21,5 +21,13 @@ def test_notebook_executes(path, monkeypatch):
     nb = nbformat.read(path, as_version=4)
     # A failing cell raises CellExecutionError, naming the cell and the traceback.
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
-    errors = [o for c in nb.cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
-    assert not errors
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert code and all(c.execution_count is not None for c in code)  # every cell ran, none was skipped
+    # What a reader looks at came out: each cell that shows a figure has an image, each
+    # cell that prints has text.
+    for i, cell in enumerate(code):
+        kinds = {k for o in cell.outputs for k in o.get("data", {})} | {o.get("name") for o in cell.outputs}
+        if "plt.show()" in cell.source or "imshow(" in cell.source:
+            assert "image/png" in kinds, f"{path.name} code cell {i} draws a figure but shows none"
+        if "print(" in cell.source:
+            assert "stdout" in kinds, f"{path.name} code cell {i} prints but nothing came out"

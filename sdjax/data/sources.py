@@ -238,7 +238,7 @@ def make_source(config, *, show_progress: bool = False):
         return KittiSource(d.root, layout=d.layout, split=d.split, part="train", height=config.height,
                            width=config.width, seed=config.seed, semantics=needs_semantics(config),
                            semantic_pattern=d.semantic_pattern or None, exclude_static=d.exclude_static,
-                           flip=d.flip, jitter=d.color_jitter, workers=d.workers, on_error=d.on_error)
+                           flip=d.flip, jitter=d.color_jitter, workers=config.runtime.workers, on_error=d.on_error)
     return SyntheticSource(seed=config.seed, drives=d.train_drives, frames=d.frames_per_drive, height=config.height,
                            width=config.width, semantic_noise=d.semantic_noise, flip=d.flip, jitter=d.color_jitter,
                            show_progress=show_progress)

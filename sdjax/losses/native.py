@@ -33,7 +33,7 @@ __all__ = ["IMPLS", "NativeUnavailable", "available", "label_distance", "resolve
 
 SOURCE = Path(__file__).with_name("label_distance.cc")
 TARGET = "SdjaxLabelDistance"
-#: ``ObjectiveConfig.ss_impl``: "auto" (the kernel on a one-device CPU backend where it
+#: ``RuntimeConfig.ss_impl`` (``sdjax.config``): "auto" (the kernel on a one-device CPU backend where it
 #: builds, else XLA), "native" (the kernel, an error where it cannot run), "xla".
 IMPLS = ("auto", "native", "xla")
 

@@ -3,10 +3,17 @@ train with the recipe's config, export the ground truth, evaluate depth and pose
 
 import json
 
+import numpy as np
 import pytest
 
 from sdjax.cli import main
+from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
+from sdjax.data.kitti import KittiOdometry, KittiRaw, read_split
 from sdjax.data.synthetic.export import export
+from sdjax.evaluation import evaluate_depth, evaluate_pose
+from sdjax.jobs import load_gt_depths
+from sdjax.models import predict_depths, predict_pair_poses
+from sdjax.train import load_trained
 
 SMALL = ["steps=2", "batch_size=2", "height=48", "width=160", "depth.width=0.125", "pose.width=0.125",
          "runtime.checkpoint_every=2", "runtime.log_every=1", "runtime.image_every=2"]
@@ -17,6 +24,10 @@ def kitti_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("kitti_recipes")
     export(root, drives=3, frames=7, height=64, width=208, seed=11, show_progress=False)
     return root
+
+
+def resize_labels_like(raw, line, cfg):
+    return resize_labels(read_labels(raw.semantic_path(line.folder, line.frame, line.side)), cfg.height, cfg.width)
 
 
 def _sets(*items):
@@ -36,7 +47,18 @@ def test_kitti_eigen_recipe(kitti_root, tmp_path, capsys):
                  str(test_split), "--gt", str(tmp_path / "gt.npz"), "--json", str(tmp_path / "d.json"),
                  "--no-progress"]) == 0
     d = json.loads((tmp_path / "d.json").read_text())
-    assert d["images"] == 5 and d["crop"] == "garg" and 0 < d["abs_rel"] < 1
+    assert d["images"] == 5 and d["crop"] == "garg" and d["scaling"] == "median"
+    # The command's numbers are the recipe's protocol applied to this checkpoint's own
+    # predictions of the split's frames, in the split's order (computed here without it).
+    model, params, cfg, _ = load_trained(run)
+    raw = KittiRaw(kitti_root)
+    images = [resize_image(read_image(raw.image_path(l.folder, l.frame, l.side)), cfg.height, cfg.width)
+              for l in read_split(test_split, "test")]
+    semantics = [resize_labels_like(raw, l, cfg) for l in read_split(test_split, "test")]
+    preds = predict_depths(model, params, np.stack(images), np.stack(semantics))
+    want = evaluate_depth(list(preds), load_gt_depths(tmp_path / "gt.npz"), crop="garg", scaling="median")
+    for key in ("abs_rel", "sq_rel", "rmse", "a1"):
+        assert d[key] == pytest.approx(want[key], rel=1e-6), key
 
 
 def test_kitti_odom_recipe(kitti_root, tmp_path):
@@ -48,5 +70,14 @@ def test_kitti_odom_recipe(kitti_root, tmp_path):
                  "--sequences", "3", "--json", str(tmp_path / "p.json"), "--out", str(tmp_path / "traj"),
                  "--no-progress"]) == 0
     p = json.loads((tmp_path / "p.json").read_text())
-    assert list(p["sequences"]) == ["03"] and p["sequences"]["03"]["frames"] == 7 and p["ate_5_mean"] > 0
+    assert list(p["sequences"]) == ["03"] and p["sequences"]["03"]["frames"] == 7
+    # The numbers are the paper's metrics of this checkpoint's pose net on camera 2's frames
+    # against camera 2's trajectory (computed here without the command).
+    model, params, cfg, _ = load_trained(run)
+    odo = KittiOdometry(kitti_root)
+    frames = sorted(odo.frames("3", "l"))
+    images = np.stack([resize_image(read_image(odo.image_path("3", f, "l")), cfg.height, cfg.width) for f in frames])
+    want = evaluate_pose(odo.trajectory("3", "l"), predict_pair_poses(model, params, images))
+    for key in ("ate_5_mean", "ate_3_mean", "ate_rmse"):
+        assert p[key] == pytest.approx(want[key], rel=1e-6), key
     assert (tmp_path / "traj" / "03_pred.txt").is_file()

@@ -170,7 +170,7 @@ def test_set_parses_nested_and_tuple_fields():
     assert cfg.loss.terms == ("img", "smooth") and not cfg.depth.semantic_encoder and cfg.steps == 7
     for name in ("synthetic_small", "kitti_eigen", "kitti_odom"):
         c = load_config(name)
-        assert c.steps > 0 and c.batch_size > 0 and c.checkpoint_every > 0 and c.log_every > 0
+        assert c.steps > 0 and c.batch_size > 0 and c.runtime.checkpoint_every > 0 and c.runtime.log_every > 0
     paper = load_config("kitti_eigen")
     assert (paper.height, paper.width, paper.batch_size, paper.lr, paper.b1, paper.b2) == (256, 832, 4, 2e-4, 0.9, 0.99)
     assert (paper.loss.w_img, paper.loss.w_ss, paper.loss.w_3d, paper.loss.w_road, paper.loss.w_smooth) == (1, 0.1, 0.1, 0.1, 0.001)
