@@ -297,9 +297,9 @@ def affine(M: jax.Array, p: jax.Array, *, offset: jax.Array | None = None,
 
     Why not a matrix product and broadcasts: XLA:CPU hands a ``dot`` to a GEMM library
     (YNNPACK), which runs a product whose contracted axis has 3 entries at well under 1
-    GFLOP/s (10-20 ms for one ``[4, 106496, 3]`` map in the train step's profile) and apart
-    from the elementwise work around it; and the gradient of a broadcast over the 3-axis is
-    a reduction over it, which goes the same way (12-25 ms each). Scalar-times-map
+    GFLOP/s and apart from the elementwise work around it; and the gradient of a broadcast
+    over the 3-axis is a reduction over it, which goes the same way (docs/measurements.md,
+    "Point maps"). Scalar-times-map
     multiply-adds fuse with their neighbours, forward and backward. The same sums, to float
     rounding.
     """

@@ -2,9 +2,9 @@ r"""``smoothed_label_distance`` as one C++ kernel on the CPU (XLA FFI), with its
 
 XLA:CPU computes ``L_ss``'s smoothed surrogate
 (:func:`sdjax.losses.semantic.smoothed_label_distance`) as four 19-channel gathers of the
-box-filtered one-hot source per warp, with the filter fused into each gather: 30-60 ms
-per gather on a 2-core machine, 32 of them per train step at 128x416, batch 4, and as
-much again in the backward pass. ``label_distance.cc`` (beside this file) computes the
+box-filtered one-hot source per warp, with the filter fused into each gather: 32 slow
+gathers per train step at 128x416, batch 4, and as many again in the backward pass
+(docs/measurements.md, "L_ss's distance"). ``label_distance.cc`` (beside this file) computes the
 same distance and its derivative in ``uv`` per pixel from the label maps themselves (the
 smoothed one-hot of a pixel is its 3x3 neighbourhood's label counts / 9), on XLA's
 intra-op threads; the ``custom_vjp`` keeps the derivative as the residual, so the

@@ -71,12 +71,12 @@ def _ssim(x, y):
     2004, 3x3 box window): ``(2 mu_x mu_y + C1)(2 sigma_xy + C2) / ((mu_x^2 + mu_y^2 +
     C1)(sigma_x^2 + sigma_y^2 + C2))``.
 
-    Channels first because XLA:CPU vectorises these filters along the minor axis: 416
-    pixels there instead of 3 channels ran the box filter 2x faster. The VJP is written
-    out (the chain rule through the five box-filtered moments, then one adjoint box
-    filter on the four cotangent maps stacked): autodiff of the same formula gives the
-    same numbers (``tests/losses/test_photometric.py``) but XLA:CPU ran it 6-7x slower
-    than the forward pass."""
+    Channels first because XLA:CPU vectorises these filters along the minor axis, which
+    then holds a row of pixels rather than 3 channels. The VJP is written out (the chain
+    rule through the five box-filtered moments, then one adjoint box filter on the four
+    cotangent maps stacked): autodiff of the same formula gives the same numbers
+    (``tests/losses/test_photometric.py``) but XLA:CPU ran it several times slower than the
+    forward pass (docs/measurements.md, "SSIM")."""
     return _ssim_fwd(x, y)[0]
 
 

@@ -1,13 +1,14 @@
 r"""Convolutions that XLA:CPU runs well, numerically the plain ones.
 
 The networks are SfMLearner's; what changes here is only how a convolution is *computed*.
-Measured layer by layer on a 2-core AVX-512 CPU (``experiments/bench_layers.py``), XLA's
-own lowering has three slow spots, each replaced by an equivalent formulation:
+Measured layer by layer (``experiments/bench_layers.py``; the numbers in
+docs/measurements.md, "Convolutions"), XLA's own lowering has three slow spots, each
+replaced by an equivalent formulation:
 
 1. **Transposed convolution** (``lax.conv_transpose``, stride 2): XLA dilates the input
    with zeros and runs a stride-1 convolution over it; its weight gradient is a
-   convolution with a window the size of the output and runs at a few GFLOP/s (1.7 s for
-   one 128 -> 64 layer at 1/8 resolution, batch 12; PyTorch: 6 ms). ``conv_transpose``
+   convolution with a window the size of the output and runs at a few GFLOP/s, hundreds
+   of times slower than PyTorch's for the same layer. ``conv_transpose``
    computes each of the ``s x s`` output-pixel phases as a stride-1 convolution of the
    undilated input with the kernel taps that land on that phase (for the 3x3, stride-2
    layers: kernels of 2x2, 2x1, 1x2 and 1x1) and interleaves them: the same sums, no

@@ -270,5 +270,5 @@ def conv_transpose(x, w, strides=(2, 2)):
     if any(k - s - p < 0 for p, k, s in zip(pads, (kh, kw), (sh, sw))):
         raise ValueError(f"onednn.conv_transpose: kernel {w.shape[:2]} with strides {strides} is not supported")
     # Flipped here (a copy of whole [C, Co] taps); the channel swap is left to the kernel's
-    # reorder in oneDNN (HWOI), which XLA ran as a slow transpose (9 ms for 3x3x512x512).
+    # reorder in oneDNN (HWOI), which XLA ran as a slow transpose.
     return _conv_t(x, w[::-1, ::-1], (sh, sw), pads, (x.shape[0], sh * x.shape[1], sw * x.shape[2], w.shape[3]))

@@ -234,7 +234,7 @@ def _stop_before_start(stop: dict, ckpt: Checkpoints, start: int) -> None:
 
 def _summary_writer(path: Path, *, purge_step: int | None):
     """tensorboardX's writer, imported only here: tensorboardX imports torch at import
-    where torch is installed (the ``bench`` extra), 1.4 s and ~200 MB here, and with it a
+    where torch is installed (the ``bench`` extra), seconds and hundreds of MB, and with it a
     second OpenMP runtime (torch's bundled ``libgomp``, then the one oneDNN's calls run
     on). At module level every ``import sdjax.train`` paid that, benchmarks included."""
     from tensorboardX import SummaryWriter
