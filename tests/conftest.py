@@ -1,5 +1,6 @@
 """Test-wide settings: float64 available for property and gradient tests, Hypothesis profiles."""
 
+import fcntl
 import os
 from pathlib import Path
 
@@ -11,6 +12,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 
 # Library code must respect its inputs' dtype; enabling x64 lets the tests use float64
@@ -26,3 +28,24 @@ settings.register_profile(
 )
 settings.register_profile("thorough", max_examples=400, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+@pytest.fixture(scope="session")
+def trained_tiny(tmp_path_factory, request):
+    """A workdir of ``tests.train.tiny.LEARNED`` trained to its end: 300 steps, shared by the
+    tests that need a model that learned (``tests/train/test_learning.py`` checks that it
+    did; ``tests/jobs/test_commands.py`` runs predict and eval on it). Trained once per
+    run: under pytest-xdist the workers share it through this run's temporary root (the
+    first to ask trains it, under a lock)."""
+    from sdjax.train import train
+    from tests.train.tiny import LEARNED
+
+    worker = getattr(request.config, "workerinput", None)
+    root = tmp_path_factory.getbasetemp() if worker is None else tmp_path_factory.getbasetemp().parent
+    workdir = root / "trained_tiny"
+    with open(root / "trained_tiny.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (workdir / "trained").exists():
+            train(LEARNED, workdir, show_progress=False)
+            (workdir / "trained").touch()
+    return workdir

@@ -11,20 +11,14 @@ import pytest
 from sdjax.cli import main
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
 from sdjax.data.trajectory import write_kitti
-from sdjax.train import Checkpoints, create, train
+from sdjax.train import Checkpoints, create
+from tests.train.tiny import LEARNED as CONFIG
 from tests.train.tiny import TINY
-
-CONFIG = dataclasses.replace(TINY, steps=300, lr=1e-3,
-                             runtime=dataclasses.replace(TINY.runtime, checkpoint_every=300, log_every=50),
-                             data=dataclasses.replace(TINY.data, train_drives=4, frames_per_drive=12, flip=False,
-                                                      color_jitter=False))
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    workdir = tmp_path_factory.mktemp("trained")
-    train(CONFIG, workdir, show_progress=False)
-    return workdir
+def trained(trained_tiny):
+    return trained_tiny
 
 
 @pytest.fixture(scope="module")

@@ -1,17 +1,16 @@
-"""Learning is real: a small seeded run lowers the loss and beats the untrained network."""
+"""Learning is real: a small seeded run lowers the loss and beats the untrained network.
 
-import dataclasses
+The run is ``tests.train.tiny.LEARNED``, trained once per suite by the ``trained_tiny``
+fixture (the command tests use the same model)."""
+
+import json
 
 import numpy as np
 
-from sdjax.data.pipeline import SyntheticSource
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
 from sdjax.models import predict_depths
-from sdjax.train import create, make_optimizer, make_train_step, shard
-from tests.train.tiny import TINY
-
-STEPS = 300
-CONFIG = dataclasses.replace(TINY, steps=STEPS, lr=1e-3, data=dataclasses.replace(TINY.data, train_drives=4, frames_per_drive=12))
+from sdjax.train import create, load_trained
+from tests.train.tiny import LEARNED as CONFIG
 
 
 def _abs_rel(model, params, frames):
@@ -27,20 +26,16 @@ def _abs_rel(model, params, frames):
     return float(np.mean(scores))
 
 
-def test_training_lowers_the_loss_and_the_held_out_depth_error():
+def test_training_lowers_the_loss_and_the_held_out_depth_error(trained_tiny):
     d = CONFIG.data
-    source = SyntheticSource(seed=CONFIG.seed, drives=d.train_drives, frames=d.frames_per_drive, height=CONFIG.height,
-                             width=CONFIG.width, semantic_noise=d.semantic_noise,
-                             flip=False, jitter=False)  # 300 steps: learn the data, not its mirror images too
+    rows = [json.loads(line) for line in (trained_tiny / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == list(range(1, CONFIG.steps + 1))
+    losses = [r["loss"] for r in rows]
+    assert np.mean(losses[-30:]) < 0.8 * np.mean(losses[:30])
     val = make_split("val", SplitSpec(1, 12, CONFIG.height, CONFIG.width), semantic_noise=d.semantic_noise)[0]
     held_out = [val.frame(i) for i in range(val.length)]
     model, state = create(CONFIG)
-    step = make_train_step(model, CONFIG.loss, make_optimizer(CONFIG))
     untrained = _abs_rel(model, state.params, held_out)
-    losses = []
-    for k in range(STEPS):
-        state, metrics = step(*shard(state, source.batch(k, CONFIG.batch_size)))
-        losses.append(float(metrics["loss"]))
-    assert np.mean(losses[-30:]) < 0.8 * np.mean(losses[:30])
-    trained = _abs_rel(model, state.params, held_out)
+    trained_model, params, _, _ = load_trained(trained_tiny)
+    trained = _abs_rel(trained_model, params, held_out)
     assert trained < untrained - 0.005, (untrained, trained)
