@@ -17,7 +17,8 @@ def test_there_are_notebooks():
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_notebook_executes(path, monkeypatch):
     monkeypatch.setenv("SDJAX_FAST", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
+    # The kernel's own inline backend (not Agg): figures come out as image outputs, as a reader sees them.
+    monkeypatch.delenv("MPLBACKEND", raising=False)
     nb = nbformat.read(path, as_version=4)
     # A failing cell raises CellExecutionError, naming the cell and the traceback.
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
