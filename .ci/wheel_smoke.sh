@@ -34,8 +34,7 @@ test -f "$work/run/metrics.jsonl" && test -d "$work/run/checkpoints/2"
 # A tiny trajectory: the first 130 poses of KITTI 09 (package data) and a noisy copy.
 import numpy as np
 from importlib import resources
-from sdjax.data.kitti import read_poses
-from sdjax.evaluation import write_kitti
+from sdjax.data.trajectory import read_poses, write_kitti
 gt = read_poses(resources.files("sdjax.data.trajectories") / "09.txt")[:130]
 pred = gt.copy()
 pred[:, :3, 3] += np.random.default_rng(0).normal(scale=0.05, size=(len(gt), 3))

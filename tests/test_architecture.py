@@ -183,3 +183,23 @@ def test_importing_sdjax_does_not_import_torch():
                           cwd=PACKAGE.parent)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "torch imports: []" in done.stdout, done.stdout
+
+
+def test_ci_scripts_import_names_that_exist():
+    """The wheel smoke test (.ci/*.sh) runs only after the whole suite: a name it imports
+    that a refactor moved would fail CI an hour in. Every ``from sdjax... import ...`` in
+    those scripts must resolve now."""
+    import importlib
+    import re
+
+    found = 0
+    for script in sorted((PACKAGE.parent / ".ci").glob("*.sh")):
+        for line in script.read_text().splitlines():
+            m = re.match(r"\s*from (sdjax[\w.]*) import (.+)$", line)
+            if not m:
+                continue
+            module = importlib.import_module(m.group(1))
+            for name in (n.strip() for n in m.group(2).split(",")):
+                found += 1
+                assert hasattr(module, name), f"{script.name}: {m.group(1)} has no {name!r}: {line.strip()}"
+    assert found >= 5, f"only {found} sdjax imports found in .ci/*.sh: the pattern no longer matches"
