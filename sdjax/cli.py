@@ -177,6 +177,7 @@ def _train(args: argparse.Namespace) -> int:
         if cluster:
             raise SystemExit(f"sdjax train: argument --local-processes: chooses the cluster itself; drop {cluster[0]}")
         argv = ["train", "--config", args.config, "--workdir", args.workdir, "--join-timeout", str(args.join_timeout),
+                "--heartbeat-timeout", str(args.heartbeat_timeout),
                 *[a for kv in args.set for a in ("--set", kv)], *(["--no-progress"] if args.no_progress else []),
                 *(["--init-from", args.init_from] if args.init_from else []), *(["--force"] if args.force else [])]
         claim_workdir(args.workdir, force=args.force)  # before the launcher writes logs/ there
@@ -192,7 +193,8 @@ def _train(args: argparse.Namespace) -> int:
     try:
         last = run_training(config, args.workdir, distributed=args.distributed, coordinator=args.coordinator,
                             num_processes=args.num_processes, process_id=args.process_id,
-                            join_timeout=args.join_timeout, show_progress=not args.no_progress,
+                            join_timeout=args.join_timeout, heartbeat_timeout=args.heartbeat_timeout,
+                            show_progress=not args.no_progress,
                             init_from=args.init_from, force=args.force)
     except Interrupted as e:
         print(f"sdjax train: {e}", file=sys.stderr)
@@ -522,6 +524,8 @@ def _add_train(sub) -> None:
     g.add_argument("--process-id", type=int, metavar="I", help="this process's number, 0..N-1 (0 writes the logs)")
     g.add_argument("--join-timeout", type=_positive_float, default=d["join_timeout"], metavar="S",
                    help="stop if the others have not joined within S seconds (default: %(default)s)")
+    g.add_argument("--heartbeat-timeout", type=_positive_float, default=d["heartbeat_timeout"], metavar="S",
+                   help="stop the others when a process has not answered for S seconds (default: %(default)s)")
     g.add_argument("--local-processes", type=_count, metavar="N",
                    help="start N processes of this command on this machine (loopback, one CPU device each; "
                    "processes 1..N-1 log to WORKDIR/logs/) and wait for them")

@@ -60,12 +60,25 @@ def init_model(depth: DepthNetConfig = DepthNetConfig(), pose: PoseNetConfig = P
     ``conv_impl`` is ``DepthNet``'s: how the convolutions run, not what they compute (the
     parameters are the same under every choice).
     """
-    rngs = nnx.Rngs(seed)
-    depth_net = DepthNet(depth, conv_impl=conv_impl, rngs=rngs)
-    pose_net = PoseNet(pose, rngs=rngs)
-    depth_graph, depth_params = nnx.split(depth_net, nnx.Param)
-    pose_graph, pose_params = nnx.split(pose_net, nnx.Param)
-    return Model(depth_graph, pose_graph, depth, pose), {"depth": depth_params, "pose": pose_params}
+    graphs = {}
+
+    def build():
+        rngs = nnx.Rngs(seed)
+        params = {}
+        for name, net in (("depth", DepthNet(depth, conv_impl=conv_impl, rngs=rngs)), ("pose", PoseNet(pose, rngs=rngs))):
+            graphs[name], params[name] = nnx.split(net, nnx.Param)
+        return params
+
+    # One compiled program for every initializer, compiled on CPU without XLA's backend
+    # optimisations: it runs once, and XLA's CPU backend otherwise spends ~40 s on the
+    # ~50 random initializers (eagerly, each its own compilation, as long), most of a
+    # short run's start-up. The values differ from the optimised program's by at most an ulp.
+    options = {"xla_backend_optimization_level": 0} if jax.default_backend() == "cpu" else None
+    # On this process's first device, as eager initialisation places them (in a
+    # multi-process run, jax.devices()[0] may belong to another process).
+    here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    params = jax.jit(build, out_shardings=here).lower().compile(compiler_options=options)()
+    return Model(graphs["depth"], graphs["pose"], depth, pose), params
 
 
 def predict_disparities(model: Model, params, images: ArrayLike, semantics: ArrayLike | None) -> list[jax.Array]:

@@ -106,6 +106,11 @@ def replicate(state, m=None):
     checkpoint) and JAX checks that they agree; the processes meet at a ``barrier`` first.
     """
     barrier("replicate the state")
+    if jax.process_count() > 1:
+        # From host copies: a jitted computation's result is committed to its device, and
+        # putting a committed array onto other processes' devices is a cross-host transfer
+        # that CPU backends refuse. Each process supplies its own devices' copies from host.
+        state = jax.tree.map(np.asarray, state)
     return jax.device_put(state, NamedSharding(m or mesh(), PartitionSpec()))
 
 

@@ -48,6 +48,6 @@ def build_model(config: TrainConfig) -> tuple[Model, dict]:
 def create(config: TrainConfig) -> tuple[Model, TrainState]:
     """Initialises both networks (seeded by ``config.seed``) and the optimizer state."""
     model, params = build_model(config)
-    state = TrainState(params=params, opt_state=make_optimizer(config).init(params), step=jnp.zeros((), jnp.int32),
+    state = TrainState(params=params, opt_state=jax.jit(make_optimizer(config).init)(params), step=jnp.zeros((), jnp.int32),
                        key=jax.random.key_data(jax.random.key(config.seed + 1)))
     return model, state

@@ -14,11 +14,13 @@ import pytest
 
 from sdjax.cli import main
 from sdjax.train.distributed import ProcessFailed, launch_local
-from sdjax.train.distributed import HEARTBEAT_TIMEOUT_S, free_port
+from sdjax.train.distributed import free_port
 from tests.train.test_loop import ROOT, _cli, _final_params, _signal_after_step
 from tests.train.tiny import CONFIG_FILE
 
 ENV = dict(os.environ, JAX_ENABLE_X64="0")
+#: The survivor's wait for a killed peer (--heartbeat-timeout; the default is 60 s).
+HEARTBEAT_S = 10
 
 
 def _metrics(workdir):
@@ -38,7 +40,8 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tm
     # killed after step 9 (checkpoint 4 complete, 8 perhaps mid-save).
     port, run = free_port(), tmp_path / "two"
     procs = [subprocess.Popen(_cli(run, config_file, "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
-                                   "--process-id", str(i), "--join-timeout", "120"),
+                                   "--process-id", str(i), "--join-timeout", "120",
+                                   "--heartbeat-timeout", str(HEARTBEAT_S)),
                               cwd=ROOT, env=dict(ENV, JAX_NUM_CPU_DEVICES="1"), stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True) for i in range(2)]
     _signal_after_step(procs[1], run / "metrics.jsonl", 9, signal.SIGKILL)
@@ -48,7 +51,7 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tm
     waited = time.monotonic() - t_kill
     assert procs[1].returncode == -signal.SIGKILL and procs[0].returncode != 0, err0[-2000:]
     # Detected by JAX's heartbeat (or at once, by a collective that loses its peer).
-    assert waited < HEARTBEAT_TIMEOUT_S + 30 and "another task died" in err0, err0[-2000:]
+    assert waited < HEARTBEAT_S + 30 and "another task died" in err0, err0[-2000:]
     print(f"two processes to step {9}: {t_kill - t0:.0f} s since the start; the survivor stopped {waited:.1f} s "
           "after the kill")
     steps = [r["step"] for r in _metrics(run)]

@@ -34,6 +34,9 @@ def _signal_after_step(proc, log, step, sig):
         if lines and json.loads(lines[-1])["step"] >= step:
             proc.send_signal(sig)
             return
+        if proc.poll() is not None:
+            err = proc.stderr.read()[-2000:] if proc.stderr else ""
+            raise AssertionError(f"the process ended (status {proc.returncode}) before step {step}: {err}")
         time.sleep(0.02)
     raise TimeoutError(f"{log} never reached step {step}")
 
