@@ -65,7 +65,9 @@ plt.show()"""),
 snippet = drive[2]
 batch = {"images": snippet["images"][None], "semantics": snippet["semantics"][None].astype(np.int32),
          "K": np.asarray(snippet["K"], np.float32)[None]}
-depths, T_src_tgt = forward(model, state.params, batch)
+# Jitted (the model is static): run eagerly, every operation of the networks and the
+# losses would be compiled on its own, about a minute on a laptop CPU.
+depths, T_src_tgt = jax.jit(forward, static_argnums=0)(model, state.params, batch)
 pred = np.asarray(depths[0][0, 1])
 gt = snippet["depth"][1]
 valid = gt > 0
@@ -87,9 +89,9 @@ plt.show()"""),
 The paper's objective on this snippet with the predicted depth and poses: the semantic
 mismatch mask M (Eq. 8, per source), the auto-mask, which source each pixel's minimum
 reprojection came from, and the per-pixel L_img and L_ss."""),
-    new_code_cell("""total, terms, maps = losses.objective(
-    batch["images"][0], [x[0] for x in depths], T_src_tgt[0], batch["semantics"][0], batch["K"][0],
-    key=jax.random.key(0), config=config.loss)
+    new_code_cell("""objective = jax.jit(lambda *args: losses.objective(*args, key=jax.random.key(0), config=config.loss))
+total, terms, maps = objective(batch["images"][0], [x[0] for x in depths], T_src_tgt[0], batch["semantics"][0],
+                               batch["K"][0])
 print({k: round(float(v), 4) for k, v in terms.items()})
 panels = [("M, source t-1", maps["mismatch"][0]), ("M, source t+1", maps["mismatch"][1]),
           ("auto-mask (1 = kept)", maps["img_automask"]), ("selected source", maps["img_selected_source"]),
