@@ -69,10 +69,9 @@ def init_model(depth: DepthNetConfig = DepthNetConfig(), pose: PoseNetConfig = P
             graphs[name], params[name] = nnx.split(net, nnx.Param)
         return params
 
-    # One compiled program for every initializer, compiled on CPU without XLA's backend
-    # optimisations: it runs once, and XLA's CPU backend otherwise spends ~40 s on the
-    # ~50 random initializers (eagerly, each its own compilation, as long), most of a
-    # short run's start-up. The values differ from the optimised program's by at most an ulp.
+    # One program for every initializer, not one compilation per layer as eagerly; on CPU
+    # without XLA's backend optimisations, which cost far more to compile than a program
+    # run once saves (values within an ulp; docs/measurements.md, "Building the networks").
     options = {"xla_backend_optimization_level": 0} if jax.default_backend() == "cpu" else None
     # On this process's first device, as eager initialisation places them (in a
     # multi-process run, jax.devices()[0] may belong to another process).
