@@ -3,6 +3,7 @@ config."""
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import flax.struct
@@ -32,11 +33,17 @@ class TrainState:
 
 
 def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
-    """Adam with the config's betas, at a constant or cosine-decayed learning rate."""
-    lr = config.lr
-    if config.lr_schedule == "cosine":
-        lr = optax.cosine_decay_schedule(config.lr, config.steps)
-    return optax.adam(lr, b1=config.b1, b2=config.b2)
+    """Adam with the config's betas, at a constant or cosine-decayed learning rate.
+
+    Equal settings give the same object, so that ``make_train_step`` finds the step it
+    already traced for them."""
+    return _adam(config.lr, config.steps if config.lr_schedule == "cosine" else None, config.b1, config.b2)
+
+
+@functools.lru_cache(maxsize=32)
+def _adam(lr: float, cosine_steps: int | None, b1: float, b2: float) -> optax.GradientTransformation:
+    schedule = lr if cosine_steps is None else optax.cosine_decay_schedule(lr, cosine_steps)
+    return optax.adam(schedule, b1=b1, b2=b2)
 
 
 def build_model(config: TrainConfig) -> tuple[Model, dict]:

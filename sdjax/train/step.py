@@ -121,9 +121,22 @@ def train_step(state: TrainState, batch: dict, *, model: Model, objective: Objec
 def make_train_step(model: Model, objective: ObjectiveConfig, optimizer: optax.GradientTransformation, *,
                     ss_impl: str = "auto"):
     """``train_step`` bound to its model, loss config and optimizer: ``(state, batch) ->
-    (state, metrics)``, jitted, the state's buffers donated."""
-    return jax.jit(functools.partial(train_step, model=model, objective=objective, optimizer=optimizer,
-                                     ss_impl=ss_impl), donate_argnums=0)
+    (state, metrics)``, jitted, the state's buffers donated.
+
+    The same networks (equal graph definitions and configs), loss config, optimizer object
+    and ``ss_impl`` give the same jitted function: a second run in one process (a notebook
+    cell run again, a resume, a test) reuses the step traced and compiled for the first
+    instead of tracing it again (seconds to tens of seconds)."""
+    # A Model compares by identity; what defines it is its graphs and configs.
+    key = (model.depth_graph, model.pose_graph, model.depth_config, model.pose_config, objective, optimizer, ss_impl)
+    if key not in _STEPS:
+        _STEPS[key] = jax.jit(functools.partial(train_step, model=model, objective=objective, optimizer=optimizer,
+                                                ss_impl=ss_impl), donate_argnums=0)
+    return _STEPS[key]
+
+
+#: make_train_step's jitted steps, one per program, for the life of the process.
+_STEPS: dict = {}
 
 
 def check_finite(metrics: dict, step: int) -> dict:
