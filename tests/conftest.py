@@ -1,4 +1,4 @@
-"""Test-wide settings: float64 available for property and gradient tests, Hypothesis profiles."""
+"""Test-wide settings: the compilation cache, float64 where a module asks for it, Hypothesis profiles."""
 
 import fcntl
 import os
@@ -15,9 +15,6 @@ import jax  # noqa: E402
 import pytest  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 
-# Library code must respect its inputs' dtype; enabling x64 lets the tests use float64
-# where they need it and also checks that float32 inputs stay float32.
-jax.config.update("jax_enable_x64", True)
 
 settings.register_profile(
     "default",
@@ -28,6 +25,17 @@ settings.register_profile(
 )
 settings.register_profile("thorough", max_examples=400, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+@pytest.fixture(autouse=True)
+def _x64_where_marked(request):
+    """``jax_enable_x64`` for the tests marked ``float64`` (the property, golden and gradient
+    tests: library code must keep its inputs' dtype, float64 in and float32 alike), off
+    elsewhere. Off is what users run, and what the CLI's processes run: a training test and
+    a CLI test then compile the same program and share its entry in the compilation cache
+    (with x64 on, every jitted program is a different one)."""
+    with jax.enable_x64(request.node.get_closest_marker("float64") is not None):
+        yield
 
 
 @pytest.fixture(scope="session")

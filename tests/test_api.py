@@ -15,6 +15,8 @@ from sdjax import geometry as G
 from sdjax import losses as Lo
 from sdjax import sampling
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 rng = np.random.default_rng(0)
 K = np.array([[20.0, 0.0, 6.0], [0.0, 19.0, 4.0], [0.0, 0.0, 1.0]], np.float32)
 XI = np.array([0.1, -0.2, 0.3, 0.2, -0.1, 0.4], np.float32)

@@ -12,6 +12,8 @@ from jax.test_util import check_grads
 from sdjax import geometry as G
 from sdjax.sampling import bilinear, nearest
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 
 def _image(h=9, w=13, c=3, seed=0, dtype=np.float32):
     return np.random.default_rng(seed).uniform(size=(h, w, c)).astype(dtype)

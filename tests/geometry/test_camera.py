@@ -12,6 +12,8 @@ from jax.test_util import check_grads
 from sdjax import geometry as G
 from tests import strategies as S
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 H, W = 12, 16
 depths = st.lists(st.floats(0.05, 100.0), min_size=H * W, max_size=H * W).map(
     lambda d: np.asarray(d).reshape(H, W)

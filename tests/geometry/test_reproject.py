@@ -12,6 +12,8 @@ from sdjax import geometry as G
 from sdjax import sampling
 from tests import strategies as S
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 H, W = 10, 14
 
 

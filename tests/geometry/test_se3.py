@@ -14,6 +14,8 @@ from jax.test_util import check_grads
 from sdjax import geometry as G
 from tests import strategies as S
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 
 @given(S.rigid_transforms())
 def test_exp_of_log_is_identity_on_transforms(T):

@@ -17,6 +17,8 @@ from sdjax import semantics as sem
 from sdjax.losses import ObjectiveConfig, native, objective, smoothed_label_distance
 from tests.losses import scenes
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 WHY = native.unavailable_reason()
 needs_kernel = pytest.mark.skipif(WHY is not None, reason=f"label-distance kernel unavailable: {WHY}")
 

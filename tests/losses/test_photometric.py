@@ -11,6 +11,8 @@ from sdjax import losses as L
 from tests.losses import scenes
 from tests.pullbacks import values_and_pullbacks
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 
 def _numpy_ssim_dissimilarity(x, y):
     """Independent reference: OpenCV box filter with reflect-101 (= ReflectionPad2d)."""

@@ -8,6 +8,8 @@ from sdjax import geometry as G
 from sdjax import losses as L
 from tests.losses import scenes
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 
 def _l3d(scene, depths, T, mismatch=None, error="relative"):
     uv = np.stack([np.asarray(G.reproject(depths[1], T[i], scene.K)[0]) for i in range(2)])

@@ -13,6 +13,8 @@ from sdjax import sampling
 from sdjax import semantics as sem
 from tests.losses import scenes
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 
 def test_mismatch_mask_is_one_exactly_where_labels_differ_or_sample_unusable():
     rng = np.random.default_rng(0)

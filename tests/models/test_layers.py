@@ -13,6 +13,8 @@ from sdjax.models import layers as L
 from sdjax.models import onednn
 from tests.pullbacks import values_and_pullbacks
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 DN = ("NHWC", "HWIO", "NHWC")
 # (N, H, W, C, Co, k, stride): 3x3 / 5x5 / 7x7, strides 1 and 2, odd and even sizes, a 1x1,
 # channel counts on both sides of the weight-gradient choice (max(C, Co) >= 64).

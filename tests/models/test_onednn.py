@@ -23,6 +23,8 @@ from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
 from sdjax.models import onednn
 
+pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
+
 DN = ("NHWC", "HWIO", "NHWC")
 WHY = onednn.unavailable_reason()
 needs_onednn = pytest.mark.skipif(WHY is not None, reason=f"oneDNN extension unavailable: {WHY}")

@@ -2,6 +2,7 @@
 clear errors on shapes that differ."""
 
 import dataclasses
+import functools
 
 import jax
 import numpy as np
@@ -20,6 +21,11 @@ def _with_seed(config, seed):
 
 def init_model(config):
     return _init_model(config.depth, config.pose, seed=config.seed)
+
+
+def _disparities(model, params, images, labels):
+    # Jitted: eagerly every operation of the network is compiled on its own (minutes).
+    return jax.jit(functools.partial(predict_disparities, model))(params, images, labels)
 
 
 def _leaves(tree):
@@ -51,8 +57,8 @@ def test_rgb_only_checkpoint_into_a_dual_network_computes_the_same_depth():
     out, notes = transfer(rgb, fresh, source_depth=RGB.depth, target_depth=TINY.depth)
     assert len(notes) == 1 and "semantic encoder starts fresh" in notes[0]
     images, labels = _inputs(TINY)
-    want = predict_disparities(rgb_model, rgb, images, None)
-    got = predict_disparities(dual_model, out, images, labels)
+    want = _disparities(rgb_model, rgb, images, None)
+    got = _disparities(dual_model, out, images, labels)
     for w, g in zip(want, got):
         np.testing.assert_allclose(g, w, rtol=1e-5, atol=1e-6)
     # The semantic encoder kept its own (fresh) weights.
@@ -85,7 +91,7 @@ def test_dual_checkpoint_into_a_map_free_network_takes_rgb_encoder_decoder_and_p
     np.testing.assert_array_equal(got_i, np.concatenate([src_i[:, :, :up + skip], src_i[:, :, -1:]], axis=2))
     # It is a working RGB-only network.
     images, _ = _inputs(RGB)
-    assert all(np.isfinite(d).all() for d in predict_disparities(rgb_model, out, images, None))
+    assert all(np.isfinite(d).all() for d in _disparities(rgb_model, out, images, None))
 
 
 def test_a_different_width_is_an_error_naming_the_layer():

@@ -53,10 +53,11 @@ def test_resume_after_sigkill_is_exact(tmp_path):
     config_file = tmp_path / "tiny.py"
     config_file.write_text(CONFIG_FILE)
     env = dict(os.environ, JAX_ENABLE_X64="0")
-    full = subprocess.run(_cli(tmp_path / "full", config_file), cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=600)
-    assert full.returncode == 0, full.stderr[-2000:]
-    # Kill the second run with SIGKILL soon after step 9: checkpoint 4 is complete, 8 may
+    # The uninterrupted reference runs in this process (the same program as the CLI's:
+    # tests/conftest.py keeps x64 off here), the interrupted one through the CLI.
+    assert load_config(str(config_file)) == TINY
+    train(TINY, tmp_path / "full", show_progress=False)
+    # Kill the CLI run with SIGKILL soon after step 9: checkpoint 4 is complete, 8 may
     # still be in the middle of its (asynchronous) save.
     killed = subprocess.Popen(_cli(tmp_path / "killed", config_file), cwd=ROOT, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -209,7 +210,8 @@ def test_a_signal_at_any_moment_exits_cleanly_and_the_run_resumes(tmp_path, mome
     config_file.write_text(CONFIG_FILE)
     env = dict(os.environ, JAX_ENABLE_X64="0")
     # A checkpoint every step: a signal after a step lands while its checkpoint is being saved.
-    argv = _cli(tmp_path / "run", config_file, "--set", "runtime.checkpoint_every=1")
+    # Five steps: the signal comes by step 2, and what follows it is only the resume's claim.
+    argv = _cli(tmp_path / "run", config_file, "--set", "runtime.checkpoint_every=1", "--set", "steps=5")
     run = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "run" / "metrics.jsonl"
     if moment == "during a checkpoint's save":
@@ -227,7 +229,7 @@ def test_a_signal_at_any_moment_exits_cleanly_and_the_run_resumes(tmp_path, mome
     if "before training started" in err:
         assert not steps and not logged
     else:
-        assert "checkpoint saved" in err and steps and max(steps) == logged[-1] < 12
+        assert "checkpoint saved" in err and steps and max(steps) == logged[-1] < 5
     resumed = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert [json.loads(x)["step"] for x in log.read_text().splitlines()] == list(range(1, 13))
+    assert [json.loads(x)["step"] for x in log.read_text().splitlines()] == list(range(1, 6))

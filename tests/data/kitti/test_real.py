@@ -135,7 +135,10 @@ def _real_config(name: str, tmp_path: Path, root: Path, lines: list[str], *extra
 def test_map_free_training_runs_on_both_real_layouts(tmp_path, capsys):
     from sdjax.train import train
 
-    raw = _real_config("kitti_eigen", tmp_path, REAL / "raw", [f"{DRIVE} {f} l" for f in range(2, 11)], "steps=2")
+    # 48 x 160 (KITTI's aspect): the program of the map-free TINY runs in tests/train/test_init_from.py,
+    # compiled once for both (the persistent cache).
+    small = ("steps=2", "height=48", "width=160")
+    raw = _real_config("kitti_eigen", tmp_path, REAL / "raw", [f"{DRIVE} {f} l" for f in range(2, 11)], *small)
     last = train(raw, tmp_path / "raw_run", show_progress=False)
     assert last["step"] == 2 and np.isfinite(last["loss"]) and "ss" not in last
     # A map-free checkpoint predicts real full-size frames without semantic maps.
@@ -144,7 +147,7 @@ def test_map_free_training_runs_on_both_real_layouts(tmp_path, capsys):
     depth = np.load(written[0])
     assert depth.shape == (375, 1242) and np.all(np.isfinite(depth)) and np.all(depth > 0)
     assert cv2.imread(str(tmp_path / "pred" / "0000000001_depth.png")).shape == (375, 1242, 3)
-    odo = _real_config("kitti_odom", tmp_path, REAL / "odometry", [f"4 {f} l" for f in range(1, 10)], "steps=2")
+    odo = _real_config("kitti_odom", tmp_path, REAL / "odometry", [f"4 {f} l" for f in range(1, 10)], *small)
     last = train(odo, tmp_path / "odo_run", show_progress=False)
     assert last["step"] == 2 and np.isfinite(last["loss"])
     assert "data.semantics=none: no semantic encoder" in capsys.readouterr().out
