@@ -21,6 +21,7 @@ def _source(root, **kw):
     return P.KittiSource(root, **kw)
 
 
+@pytest.mark.float64
 def test_every_frame_of_the_split_loads(kitti_export):
     root, _ = kitti_export
     src = _source(root, flip=False, jitter=False)
@@ -60,6 +61,7 @@ def test_sample_indices_are_epoch_permutations():
     np.testing.assert_array_equal(P.sample_indices(3, 5, 3, n), stream[15:18])
 
 
+@pytest.mark.float64
 def test_flipped_snippet_is_consistent():
     """Reprojecting the flipped depth with the flipped K and the mirrored pose gives the
     mirrored correspondence of the original."""
