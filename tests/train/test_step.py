@@ -122,3 +122,22 @@ def test_two_devices_give_the_single_device_result():
     # differences between the two layouts move it by a visible part of lr (2e-4).
     for a, b in zip(res["one"]["params"], res["two"]["params"]):
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
+
+
+def test_the_same_program_gives_the_same_jitted_step_and_another_does_not():
+    """A second run in one process reuses the traced step; a changed kernel, loss setting
+    or learning rate gets its own."""
+    from sdjax.config import override
+    from sdjax.train import build_model
+
+    model, step, _ = _setup()
+    again, _ = build_model(override(TINY, ["seed=3", "steps=99"]))  # neither changes the program
+    assert again is not model and make_train_step(again, TINY.loss, make_optimizer(override(TINY, ["steps=99"]))) is step
+    fast, _ = build_model(override(TINY, ["runtime.conv_impl=fast"]))
+    assert make_train_step(fast, TINY.loss, make_optimizer(TINY)) is not step
+    no_mask = override(TINY, ["loss.automask=false"])
+    assert make_train_step(model, no_mask.loss, make_optimizer(TINY)) is not step
+    assert make_train_step(model, TINY.loss, make_optimizer(override(TINY, ["lr=1e-3"]))) is not step
+    assert make_train_step(model, TINY.loss, make_optimizer(TINY), ss_impl="xla") is not step
+    cosine = override(TINY, ["lr_schedule=cosine"])
+    assert make_optimizer(override(cosine, ["steps=20"])) is not make_optimizer(cosine)  # the schedule's length
