@@ -242,9 +242,10 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
     automask_weight = None
     if step is not None and config.automask_warmup > 0:
         automask_weight = (jnp.asarray(step) >= config.automask_warmup).astype(images.dtype)
-    per_scale, maps = [], {}
-    for s, depth_s in enumerate(depths):
-        D = _resize(depth_s, (3, H, W))
+    def one_scale(D, k):
+        """Every warp-based term and L_road at one scale's depth ``D`` ``[3, H, W]``
+        (upsampled to the input): vmapped over the scales, so the program holds each term
+        once rather than once per scale."""
         warp = jax.vmap(
             lambda T, im, lab: warp_source(D[TARGET], T, K, im, lab, labels_tgt=S_t if want_agreement else None,
                                            num_classes=config.num_classes if smoothed else None,
@@ -257,7 +258,6 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
         values, scale_maps = {"mismatch": jnp.mean(jnp.min(M, axis=0))}, {"mismatch": M, "depth": D[TARGET]}
         gate = None
         if "img" in terms:
-            k = None if key is None else jax.random.fold_in(key, s)
             v, m = image_loss(I_t, warp["image"], I_src, M, alpha=config.alpha, b=config.b,
                               automask=config.automask, automask_fill=config.automask_fill,
                               automask_weight=automask_weight, key=k,
@@ -288,16 +288,27 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
             v, m = road_loss(D[TARGET], S_t, classes=config.road_classes)
             values.update(road=m["exact_value"] if config.exact_road else v, road_exact=m["exact_value"])
             scale_maps.update(road=m["loss"], road_exact=m["exact"])
-        if "smooth" in terms:
+        scale_maps.update({"warped": warp["image"], "warped_labels": warp["labels"], "uv": warp["uv"],
+                           "valid": warp["valid"]})
+        return values, scale_maps
+
+    n = len(depths)
+    Ds = jnp.stack([_resize(d, (3, H, W)) for d in depths])
+    # Each scale's own tie-break noise (fold_in(key, s)); without a key, none.
+    keys = jnp.stack([jax.random.fold_in(key, s) for s in range(n)]) if key is not None else None
+    values, scale_maps = jax.vmap(one_scale, in_axes=(0, None if keys is None else 0))(Ds, keys)
+    out = {name: jnp.mean(v) for name, v in values.items()}
+    maps = jax.tree.map(lambda x: x[0], scale_maps)
+    if "smooth" in terms:
+        # At each scale's own resolution, so not vmapped; weighted by 1 / 2^s.
+        smooth = []
+        for s, depth_s in enumerate(depths):
             h_s, w_s = depth_s.shape[1:]
             v, m = smoothness_loss(1.0 / depth_s[TARGET], _resize(I_t, (h_s, w_s, 3)))
-            values["smooth"] = v / 2**s
-            scale_maps["smooth"] = m["loss"]
-        per_scale.append(values)
-        if s == 0:
-            maps = {**scale_maps, "warped": warp["image"], "warped_labels": warp["labels"],
-                    "uv": warp["uv"], "valid": warp["valid"]}
-    out = {name: jnp.mean(jnp.stack([v[name] for v in per_scale])) for name in per_scale[0]}
+            smooth.append(v / 2**s)
+            if s == 0:
+                maps["smooth"] = m["loss"]
+        out["smooth"] = jnp.mean(jnp.stack(smooth))
     total = sum(config.weight(t) * out[t] for t in terms)
     out["total"] = total
     return total, out, maps
