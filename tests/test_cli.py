@@ -7,6 +7,8 @@ import sys
 import pytest
 
 from sdjax import cli
+from sdjax.config import load_config
+from tests.train.tiny import TINY, program
 
 
 def test_help_lists_commands(capsys):
@@ -41,10 +43,16 @@ def test_demo_warps_the_static_scene(tmp_path):
         assert s["l1_warped_moving_car"] > 2 * s["l1_warped_static"]
 
 
+#: The main job shrunk to TINY's program (tests/train/tiny.py: synthetic_small's lr at
+#: TINY's size and batch), which the suite compiles once.
+MAIN_JOB_SETS = ["steps=3", "batch_size=2", "height=48", "width=160", "depth.width=0.125", "pose.width=0.125",
+                 "data.train_drives=1", "data.frames_per_drive=5", "runtime.log_every=1", "runtime.checkpoint_every=3"]
+
+
 def test_main_job_writes_the_report(tmp_path):
     """``sdjax demo`` end to end, shrunk: a few steps of a tiny model, small evaluations."""
-    sets = ["steps=3", "height=48", "width=160", "depth.width=0.125", "pose.width=0.125", "data.train_drives=1",
-            "data.frames_per_drive=5", "runtime.log_every=1", "runtime.checkpoint_every=3"]
+    sets = MAIN_JOB_SETS
+    assert program(load_config("synthetic_small", sets)) == program(TINY)
     out = subprocess.run(
         [sys.executable, "-m", "sdjax", "demo", "--workdir", str(tmp_path), "--depth-drives", "1", "--depth-frames", "3",
          "--pose-frames", "8", "--no-progress", *[a for s in sets for a in ("--set", s)]],

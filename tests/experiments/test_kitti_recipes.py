@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from sdjax.cli import main
+from sdjax.config import load_config
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
 from sdjax.data.kitti import KittiOdometry, KittiRaw, read_split
 from sdjax.data.synthetic.export import export
@@ -14,8 +15,10 @@ from sdjax.evaluation import evaluate_depth, evaluate_pose
 from sdjax.jobs import load_gt_depths
 from sdjax.models import predict_depths, predict_pair_poses
 from sdjax.train import load_trained
+from tests.train.tiny import TINY, program
 
-SMALL = ["steps=2", "batch_size=2", "height=48", "width=160", "depth.width=0.125", "pose.width=0.125",
+#: The program of tests/train/tiny.py's TINY (compiled once per suite).
+SMALL = ["steps=2", "batch_size=2", "lr=1e-3", "height=48", "width=160", "depth.width=0.125", "pose.width=0.125",
          "runtime.checkpoint_every=2", "runtime.log_every=1", "runtime.image_every=2"]
 
 
@@ -35,6 +38,7 @@ def _sets(*items):
 
 
 def test_kitti_eigen_recipe(kitti_root, tmp_path, capsys):
+    assert program(load_config("kitti_eigen", SMALL)) == program(TINY)
     run = tmp_path / "eigen"
     assert main(["train", "--config", "kitti_eigen", "--workdir", str(run), "--no-progress",
                  *_sets(f"data.root={kitti_root}", f"data.split={kitti_root / 'splits' / 'synthetic'}")]) == 0

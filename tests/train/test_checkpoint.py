@@ -69,7 +69,7 @@ def test_a_resume_with_other_kernels_continues_the_same_training(runs):
     assert json.loads((root / "resumed" / "config.json").read_text())["runtime"]["conv_impl"] == "fast"
 
 
-@pytest.mark.parametrize("change, field", [("lr=0.001", "lr"), ("pose.width=0.25", "pose.width"),
+@pytest.mark.parametrize("change, field", [("lr=0.002", "lr"), ("pose.width=0.25", "pose.width"),
                                            ("loss.w_3d=0.5", "loss.w_3d"), ("data.flip=false", "data.flip")])
 def test_a_resume_that_changes_what_the_run_is_is_refused_naming_the_field(runs, change, field):
     base, root, _ = runs

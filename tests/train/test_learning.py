@@ -3,6 +3,7 @@
 The run is ``tests.train.tiny.LEARNED``, trained once per suite by the ``trained_tiny``
 fixture (the command tests use the same model)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,6 +12,7 @@ from sdjax.data.synthetic.dataset import SplitSpec, make_split
 from sdjax.models import predict_depths
 from sdjax.train import create, load_trained
 from tests.train.tiny import LEARNED as CONFIG
+from tests.train.tiny import TINY, program
 
 
 def _abs_rel(model, params, frames):
@@ -39,3 +41,9 @@ def test_training_lowers_the_loss_and_the_held_out_depth_error(trained_tiny):
     trained_model, params, _, _ = load_trained(trained_tiny)
     trained = _abs_rel(trained_model, params, held_out)
     assert trained < untrained - 0.005, (untrained, trained)
+
+
+def test_the_learned_run_compiles_the_tiny_program():
+    """LEARNED differs from TINY in what it trains on and for how long, not in its step."""
+    assert program(CONFIG) == program(TINY)
+    assert program(dataclasses.replace(CONFIG, lr=2e-4)) != program(TINY)

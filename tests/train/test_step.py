@@ -94,7 +94,9 @@ SHARDED = textwrap.dedent('''
     # The auto-mask and the mask M are hard selections: a float rounding that differs
     # between one and two devices can flip a near-tie pixel and move the loss by that
     # pixel's whole share (~1e-5). Without them the step is smooth and must agree closely.
-    TINY = dataclasses.replace(tiny.TINY, loss=dataclasses.replace(tiny.TINY.loss, automask=False, semantic_mask=False))
+    # At lr 2e-4: the tolerance below is a part of Adam's first step, ~lr.
+    TINY = dataclasses.replace(tiny.TINY, lr=2e-4,
+                               loss=dataclasses.replace(tiny.TINY.loss, automask=False, semantic_mask=False))
     assert jax.device_count() == 2, jax.devices()
     model, _ = create(TINY)
     step = make_train_step(model, TINY.loss, make_optimizer(TINY))
@@ -137,7 +139,7 @@ def test_the_same_program_gives_the_same_jitted_step_and_another_does_not():
     assert make_train_step(fast, TINY.loss, make_optimizer(TINY)) is not step
     no_mask = override(TINY, ["loss.automask=false"])
     assert make_train_step(model, no_mask.loss, make_optimizer(TINY)) is not step
-    assert make_train_step(model, TINY.loss, make_optimizer(override(TINY, ["lr=1e-3"]))) is not step
+    assert make_train_step(model, TINY.loss, make_optimizer(override(TINY, ["lr=2e-3"]))) is not step
     assert make_train_step(model, TINY.loss, make_optimizer(TINY), ss_impl="xla") is not step
     cosine = override(TINY, ["lr_schedule=cosine"])
     assert make_optimizer(override(cosine, ["steps=20"])) is not make_optimizer(cosine)  # the schedule's length

@@ -1,4 +1,9 @@
-"""The tiny training config shared by the training tests (compiles in ~20 s, steps in ~0.15 s)."""
+"""The tiny training config shared by the training tests.
+
+One program for as many tests as can share it: the training tests, the learned run, the
+main job's and the KITTI recipes' shrunk runs and the notebook's fast setting all train
+this network at this size, batch and learning rate (1e-3, synthetic_small's), so the
+suite compiles its step once (the persistent compilation cache, ``tests/conftest.py``)."""
 
 import dataclasses
 
@@ -6,23 +11,34 @@ from sdjax.config import DataConfig, RuntimeConfig, TrainConfig
 from sdjax.models import DepthNetConfig, PoseNetConfig
 
 TINY = TrainConfig(
-    steps=12, batch_size=2, height=48, width=160, seed=0, depth=DepthNetConfig(width=0.125),
+    steps=12, batch_size=2, height=48, width=160, lr=1e-3, seed=0, depth=DepthNetConfig(width=0.125),
     pose=PoseNetConfig(width=0.125), data=DataConfig(train_drives=2, frames_per_drive=8, semantic_noise=0.5),
     runtime=RuntimeConfig(checkpoint_every=4, keep_checkpoints=5, log_every=1, image_every=100),
 )
 
-#: 300 steps that learn (lr 1e-3, no augmentation, more frames): trained once per suite by
-#: the ``trained_tiny`` fixture (tests/conftest.py) for the learning and command tests.
+#: 300 steps that learn (no augmentation, more frames; the same program as TINY): trained
+#: once per suite by the ``trained_tiny`` fixture (tests/conftest.py) for the learning and
+#: command tests.
 LEARNED = dataclasses.replace(
-    TINY, steps=300, lr=1e-3, runtime=dataclasses.replace(TINY.runtime, checkpoint_every=300, log_every=1),
+    TINY, steps=300, runtime=dataclasses.replace(TINY.runtime, checkpoint_every=300, log_every=1),
     data=dataclasses.replace(TINY.data, train_drives=4, frames_per_drive=12, flip=False, color_jitter=False))
+
+
+
+def program(config: TrainConfig) -> tuple:
+    """What decides a run's compiled training step (``make_train_step``'s key and the
+    batch's shapes): runs with equal programs share one compile."""
+    cosine = config.steps if config.lr_schedule == "cosine" else None
+    return (config.depth, config.pose, config.loss, config.lr, config.b1, config.b2, config.lr_schedule, cosine,
+            config.batch_size, config.height, config.width, config.runtime.conv_impl, config.runtime.ss_impl)
+
 
 CONFIG_FILE = '''
 from sdjax.config import DataConfig, RuntimeConfig, TrainConfig
 from sdjax.models import DepthNetConfig, PoseNetConfig
 
 config = TrainConfig(
-    steps=12, batch_size=2, height=48, width=160, seed=0, depth=DepthNetConfig(width=0.125),
+    steps=12, batch_size=2, height=48, width=160, lr=1e-3, seed=0, depth=DepthNetConfig(width=0.125),
     pose=PoseNetConfig(width=0.125), data=DataConfig(train_drives=2, frames_per_drive=8, semantic_noise=0.5),
     runtime=RuntimeConfig(checkpoint_every=4, keep_checkpoints=5, log_every=1, image_every=100),
 )

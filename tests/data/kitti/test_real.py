@@ -14,12 +14,16 @@ import cv2
 import numpy as np
 import pytest
 
-from sdjax.config import load_config
+from sdjax.config import load_config, override
 from sdjax.data.kitti import KittiOdometry, KittiRaw, generate_depth_map, load_velodyne_points
 from sdjax.data.pipeline import KittiSource
 from sdjax.geometry import scale_intrinsics
 from sdjax.jobs import predict_files
 from tests.data.conftest import read_calib_independently
+from tests.train.tiny import TINY, program
+
+#: The map-free tiny program, which the real runs share (compiled once per suite).
+MAP_FREE = program(override(TINY, ["data.semantics=none"]))
 
 REAL = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "kitti_real"
 pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"no real KITTI files at {REAL} (../shared is absent)")
@@ -127,18 +131,19 @@ def test_map_free_config_turns_every_semantic_part_off():
 
 
 def _real_config(name: str, tmp_path: Path, root: Path, lines: list[str], *extra: str):
+    """A map-free recipe on the real frames with the map-free TINY program: 48 x 160 (KITTI's
+    aspect), TINY's widths, batch and learning rate."""
     return load_config(name, ["data.semantics=none", f"data.root={root}", f"data.split={_split(tmp_path, lines)}",
-                              "height=64", "width=208", "batch_size=2", "depth.width=0.125", "pose.width=0.125",
+                              "height=48", "width=160", "batch_size=2", "lr=1e-3", "depth.width=0.125", "pose.width=0.125",
                               "runtime.workers=1", "runtime.log_every=1", "runtime.checkpoint_every=1000", "runtime.image_every=1000", *extra])
 
 
 def test_map_free_training_runs_on_both_real_layouts(tmp_path, capsys):
     from sdjax.train import train
 
-    # 48 x 160 (KITTI's aspect): the program of the map-free TINY runs in tests/train/test_init_from.py,
-    # compiled once for both (the persistent cache).
-    small = ("steps=2", "height=48", "width=160")
+    small = ("steps=2",)
     raw = _real_config("kitti_eigen", tmp_path, REAL / "raw", [f"{DRIVE} {f} l" for f in range(2, 11)], *small)
+    assert program(raw) == MAP_FREE
     last = train(raw, tmp_path / "raw_run", show_progress=False)
     assert last["step"] == 2 and np.isfinite(last["loss"]) and "ss" not in last
     # A map-free checkpoint predicts real full-size frames without semantic maps.
@@ -157,7 +162,8 @@ def test_overfitting_the_real_raw_frames_lowers_the_photometric_loss(tmp_path):
     from sdjax.train import train
 
     config = _real_config("kitti_eigen", tmp_path, REAL / "raw", [f"{DRIVE} {f} l" for f in range(2, 11)],
-                          "steps=80", "lr=1e-3", "data.flip=false", "data.color_jitter=false", "seed=0")
+                          "steps=80", "data.flip=false", "data.color_jitter=false", "seed=0")
+    assert program(config) == MAP_FREE
     train(config, tmp_path / "run", show_progress=False)
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     first, last = np.mean([r["img"] for r in rows[:5]]), np.mean([r["img"] for r in rows[-5:]])
