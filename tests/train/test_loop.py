@@ -53,8 +53,8 @@ def test_resume_after_sigkill_is_exact(tmp_path):
     config_file = tmp_path / "tiny.py"
     config_file.write_text(CONFIG_FILE)
     env = dict(os.environ, JAX_ENABLE_X64="0")
-    # The uninterrupted reference runs in this process (the same program as the CLI's:
-    # tests/conftest.py keeps x64 off here), the interrupted one through the CLI.
+    # The uninterrupted reference and the resume run in this process (the same program as
+    # the CLI's: tests/conftest.py keeps x64 off here), the killed run through the CLI.
     assert load_config(str(config_file)) == TINY
     train(TINY, tmp_path / "full", show_progress=False)
     # Kill the CLI run with SIGKILL soon after step 9: checkpoint 4 is complete, 8 may
@@ -68,9 +68,7 @@ def test_resume_after_sigkill_is_exact(tmp_path):
     steps_at_kill = ckpt.steps()
     ckpt.close()
     assert 4 in steps_at_kill and max(steps_at_kill) < 12
-    resumed = subprocess.run(_cli(tmp_path / "killed", config_file), cwd=ROOT, env=env, capture_output=True,
-                             text=True, timeout=600)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert train(TINY, tmp_path / "killed", show_progress=False)["step"] == 12
     step_a, meta, params_a = _final_params(tmp_path / "full")
     step_b, _, params_b = _final_params(tmp_path / "killed")
     assert step_a == step_b == meta["step"] == 12
@@ -230,6 +228,7 @@ def test_a_signal_at_any_moment_exits_cleanly_and_the_run_resumes(tmp_path, mome
         assert not steps and not logged
     else:
         assert "checkpoint saved" in err and steps and max(steps) == logged[-1] < 5
-    resumed = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    # The resume, in this process: the CLI's part ended with the signal.
+    assert train(override(TINY, ["runtime.checkpoint_every=1", "steps=5"]), tmp_path / "run",
+                 show_progress=False)["step"] == 5
     assert [json.loads(x)["step"] for x in log.read_text().splitlines()] == list(range(1, 6))
