@@ -1,11 +1,13 @@
-"""Multi-process training, really run: two processes on this machine over jax.distributed
-(gloo on loopback), against one process with two CPU devices."""
+"""One device against two in one process, and multi-process training, really run: two
+processes on this machine over jax.distributed (gloo on loopback), against one process with
+two CPU devices."""
 
 import json
 import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 
 import jax
@@ -23,6 +25,48 @@ ENV = dict(os.environ, JAX_ENABLE_X64="0")
 HEARTBEAT_S = 10
 
 
+#: TINY without the auto-mask and the mask M, at lr 2e-4: their hard per-pixel selections
+#: turn a float rounding that differs between one and two devices into a flipped near-tie
+#: pixel, which moves the loss by that pixel's whole share (~1e-5); without them the step is
+#: smooth, and the tolerances below are parts of Adam's first step, ~lr. The two tests here
+#: share its two-device program (the persistent compilation cache; this module runs on one
+#: worker, in this order).
+SETS = ["lr=2e-4", "loss.automask=false", "loss.semantic_mask=false"]
+SHARDED = textwrap.dedent('''
+    import json, jax, numpy as np
+    from sdjax.config import override
+    from sdjax.data.pipeline import SyntheticSource
+    from sdjax.train import create, make_optimizer, make_train_step, shard
+    from tests.train import tiny
+    TINY = override(tiny.TINY, SETS)
+    assert jax.device_count() == 2, jax.devices()
+    model, _ = create(TINY)
+    step = make_train_step(model, TINY.loss, make_optimizer(TINY))
+    src = SyntheticSource(seed=0, drives=2, frames=8, height=TINY.height, width=TINY.width, semantic_noise=0.5)
+    out = {}
+    for name, devices in (("one", jax.devices()[:1]), ("two", jax.devices())):
+        mesh = jax.make_mesh((len(devices),), ("data",), devices=devices, axis_types=(jax.sharding.AxisType.Auto,))
+        _, state = create(TINY)
+        state, metrics = step(*shard(state, src.batch(0, TINY.batch_size), mesh))
+        out[name] = {"loss": float(metrics["loss"]),
+                     "params": [np.asarray(x).ravel()[:50].tolist() for x in jax.tree.leaves(state.params)]}
+        out[name]["sharded"] = str(jax.tree.leaves(state.params)[0].sharding)
+    print(json.dumps(out))
+''').replace("SETS", repr(SETS))
+
+
+def test_two_devices_give_the_single_device_result():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_ENABLE_X64="0")
+    out = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    np.testing.assert_allclose(res["two"]["loss"], res["one"]["loss"], rtol=1e-5)
+    # Adam's first update is about lr * g / |g|: for a gradient near zero, rounding
+    # differences between the two layouts move it by a visible part of lr (2e-4).
+    for a, b in zip(res["one"]["params"], res["two"]["params"]):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
+
+
 def _metrics(workdir):
     return [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines()]
 
@@ -31,7 +75,8 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tm
     config_file = tmp_path / "tiny.py"
     config_file.write_text(CONFIG_FILE)
     t0 = time.monotonic()
-    one = subprocess.run(_cli(tmp_path / "one", config_file), cwd=ROOT, capture_output=True, text=True, timeout=600,
+    sets = [a for s in SETS for a in ("--set", s)]
+    one = subprocess.run(_cli(tmp_path / "one", config_file, *sets), cwd=ROOT, capture_output=True, text=True, timeout=600,
                          env=dict(ENV, XLA_FLAGS="--xla_force_host_platform_device_count=2"))
     assert one.returncode == 0, one.stderr[-2000:]
     print(f"one process, two devices: {time.monotonic() - t0:.0f} s")
@@ -39,7 +84,7 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tm
     # Two processes of one CPU device each, started by hand as on two hosts; process 1 is
     # killed after step 9 (checkpoint 4 complete, 8 perhaps mid-save).
     port, run = free_port(), tmp_path / "two"
-    procs = [subprocess.Popen(_cli(run, config_file, "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
+    procs = [subprocess.Popen(_cli(run, config_file, *sets, "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
                                    "--process-id", str(i), "--join-timeout", "120",
                                    "--heartbeat-timeout", str(HEARTBEAT_S)),
                               cwd=ROOT, env=dict(ENV, JAX_NUM_CPU_DEVICES="1"), stdout=subprocess.DEVNULL,
@@ -59,7 +104,7 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tm
 
     # Both restarted, by the local launcher this time: they resume from the last checkpoint.
     resumed = subprocess.run([sys.executable, "-m", "sdjax", "train", "--config", str(config_file), "--workdir",
-                              str(run), "--no-progress", "--local-processes", "2", "--join-timeout", "120"],
+                              str(run), "--no-progress", *sets, "--local-processes", "2", "--join-timeout", "120"],
                              cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "trained to step 12" in resumed.stdout

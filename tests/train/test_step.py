@@ -1,11 +1,8 @@
-"""The pure train step: it runs, it changes the parameters, sharding changes nothing, NaN guard."""
+"""The pure train step: it runs, it changes the parameters, the NaN guard, one jitted step per program.
+
+One device against two: ``tests/train/test_distributed.py``."""
 
 import functools
-import json
-import os
-import subprocess
-import sys
-import textwrap
 
 import jax
 import numpy as np
@@ -84,46 +81,6 @@ def test_batch_is_a_pure_function_of_the_step():
     a, b = source.batch(5, 2), source.batch(5, 2)
     np.testing.assert_array_equal(a["images"], b["images"])
     assert not np.array_equal(source.batch(6, 2)["images"], a["images"])
-
-
-SHARDED = textwrap.dedent('''
-    import dataclasses, json, jax, numpy as np
-    from sdjax.data.pipeline import SyntheticSource
-    from sdjax.train import create, make_optimizer, make_train_step, shard
-    from tests.train import tiny
-    # The auto-mask and the mask M are hard selections: a float rounding that differs
-    # between one and two devices can flip a near-tie pixel and move the loss by that
-    # pixel's whole share (~1e-5). Without them the step is smooth and must agree closely.
-    # At lr 2e-4: the tolerance below is a part of Adam's first step, ~lr.
-    TINY = dataclasses.replace(tiny.TINY, lr=2e-4,
-                               loss=dataclasses.replace(tiny.TINY.loss, automask=False, semantic_mask=False))
-    assert jax.device_count() == 2, jax.devices()
-    model, _ = create(TINY)
-    step = make_train_step(model, TINY.loss, make_optimizer(TINY))
-    src = SyntheticSource(seed=0, drives=2, frames=8, height=TINY.height, width=TINY.width, semantic_noise=0.5)
-    out = {}
-    for name, devices in (("one", jax.devices()[:1]), ("two", jax.devices())):
-        mesh = jax.make_mesh((len(devices),), ("data",), devices=devices, axis_types=(jax.sharding.AxisType.Auto,))
-        _, state = create(TINY)
-        state, metrics = step(*shard(state, src.batch(0, TINY.batch_size), mesh))
-        out[name] = {"loss": float(metrics["loss"]),
-                     "params": [np.asarray(x).ravel()[:50].tolist() for x in jax.tree.leaves(state.params)]}
-        out[name]["sharded"] = str(jax.tree.leaves(state.params)[0].sharding)
-    print(json.dumps(out))
-''')
-
-
-def test_two_devices_give_the_single_device_result():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_ENABLE_X64="0")
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    out = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, cwd=root, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    res = json.loads(out.stdout.strip().splitlines()[-1])
-    np.testing.assert_allclose(res["two"]["loss"], res["one"]["loss"], rtol=1e-5)
-    # Adam's first update is about lr * g / |g|: for a gradient near zero, rounding
-    # differences between the two layouts move it by a visible part of lr (2e-4).
-    for a, b in zip(res["one"]["params"], res["two"]["params"]):
-        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
 
 
 def test_the_same_program_gives_the_same_jitted_step_and_another_does_not():
