@@ -1,6 +1,5 @@
 """Every notebook under notebooks/ runs top to bottom (with the tiny SDJAX_FAST setting)."""
 
-import os
 from pathlib import Path
 
 import nbformat

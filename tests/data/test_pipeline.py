@@ -11,7 +11,7 @@ from sdjax.data import pipeline as P
 from sdjax.data.kitti import DataError, KittiRaw, open_layout, read_split
 from sdjax.data.synthetic.dataset import SyntheticDrive
 from sdjax.data.synthetic.renderer import kitti_intrinsics
-from tests.data.conftest import FRAMES, H, W
+from tests.data.conftest import H, W
 
 h, w = 48, 160  # the training resolution: a resize in both directions' scale
 

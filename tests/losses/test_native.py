@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from sdjax.config import RuntimeConfig
 from sdjax import _native, cli
 from sdjax import semantics as sem
-from sdjax.losses import ObjectiveConfig, native, objective, smoothed_label_distance
+from sdjax.losses import native, objective, smoothed_label_distance
 from tests.losses import scenes
 
 pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)

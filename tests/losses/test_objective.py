@@ -7,7 +7,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sdjax import geometry as G
 from sdjax import losses as L
 from tests.losses import scenes
 

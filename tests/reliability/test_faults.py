@@ -1,8 +1,6 @@
 """Bad input and faults (issue 17): each case errors clearly, naming the file or field, or
 works; none loses data or passes silently with a wrong result."""
 
-import dataclasses
-import json
 import subprocess
 import sys
 from importlib import resources

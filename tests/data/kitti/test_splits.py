@@ -1,6 +1,5 @@
 """Split files: the real ones shipped with the package, the line format, the snippet index."""
 
-import numpy as np
 import pytest
 
 from sdjax.data.kitti import DataError, available_splits, read_split, read_static_frames, snippet_index
@@ -50,7 +49,7 @@ def test_line_format():
 def test_malformed_line_names_file_and_line(tmp_path, text):
     path = tmp_path / "train_files.txt"
     path.write_text(f"a/b 1 l\n\n{text}\n")
-    with pytest.raises(DataError, match=rf"train_files.txt:3: .*") as e:
+    with pytest.raises(DataError, match=r"train_files.txt:3: .*") as e:
         read_split(path)
     assert e.value.line == 3 and e.value.path == str(path)
 
