@@ -27,33 +27,6 @@ settings.register_profile("thorough", max_examples=400, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
-#: The longest modules (a fresh-clone run's ``--durations``), handed out first: the two
-#: pytest-xdist workers take whole modules (``--dist loadscope``) in collection order
-#: (``--no-loadscope-reorder``), and a long module that started last would run alone at
-#: the end. The modules that share ``trained_tiny`` are far apart (test_commands trains
-#: it; test_learning comes late), so neither worker waits on the other's training.
-SLOWEST_FIRST = (
-    "tests/train/test_distributed.py",
-    "tests/jobs/test_commands.py",
-    "tests/train/test_loop.py",
-    "tests/train/test_step.py",
-    "tests/test_cli.py",
-    "tests/train/test_checkpoint.py",
-    "tests/data/kitti/test_real.py",
-    "tests/models/test_warm_start.py",
-    "tests/models/test_layers.py",
-    "tests/reliability/test_faults.py",
-    "tests/models/test_onednn.py",
-    "tests/train/test_init_from.py",
-    "tests/test_notebooks.py",
-)
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {module: i for i, module in enumerate(SLOWEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))  # stable: the rest keep their order
-
-
 @pytest.fixture(autouse=True)
 def _x64_where_marked(request):
     """``jax_enable_x64`` for the tests marked ``float64`` (the property, golden and gradient
