@@ -116,10 +116,12 @@ def test_jit_vmap_matches_a_python_loop():
     keys = jax.random.split(jax.random.key(3), 2)
     fn = jax.jit(jax.vmap(lambda im, d, T, sem, K, k: L.objective(im, d, T, sem, K, key=k)))
     totals, terms, _ = fn(*batch, keys)
-    # float32, and XLA fuses the batched and the eager computation differently: agreement
-    # to a few float32 ulps of the sums involved.
+    # One example at a time, jitted too (eagerly, each of its few hundred operations would
+    # compile on its own). float32, and XLA fuses the batched and the single computation
+    # differently: agreement to a few float32 ulps of the sums involved.
+    one = jax.jit(lambda im, d, T, sem, K, k: L.objective(im, d, T, sem, K, key=k))
     for i in range(2):
-        t, ti, _ = L.objective(*[x[i] for x in batch], key=keys[i])
+        t, ti, _ = one(*[x[i] for x in batch], keys[i])
         np.testing.assert_allclose(totals[i], t, rtol=1e-4)
         for name in ti:
             np.testing.assert_allclose(terms[name][i], ti[name], rtol=1e-4, atol=1e-7, err_msg=name)

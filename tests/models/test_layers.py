@@ -11,6 +11,7 @@ from sdjax.config import RuntimeConfig
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
 from sdjax.models import onednn
+from tests.models.nets import depth_graphs
 from tests.pullbacks import values_and_pullbacks
 
 pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
@@ -81,11 +82,7 @@ def test_layers_keep_flax_parameters_and_reject_bad_options():
 
 def test_depth_network_fast_equals_xla_values_and_gradients():
     """The whole dual-encoder network, both implementations, the same parameters."""
-    cfg = DepthNetConfig(width=0.125)
-    fast = DepthNet(cfg, conv_impl="fast", rngs=nnx.Rngs(0))
-    plain = DepthNet(cfg, conv_impl="xla", rngs=nnx.Rngs(0))
-    gf, pf = nnx.split(fast, nnx.Param)
-    gp, pp = nnx.split(plain, nnx.Param)
+    gf, pf, gp = depth_graphs("fast")
     rng = np.random.default_rng(5)
     x = jnp.asarray(rng.uniform(size=(1, 32, 64, 3)))
     s = jax.nn.one_hot(jnp.asarray(rng.integers(0, 19, (1, 32, 64))), 19, dtype=x.dtype)

@@ -14,6 +14,12 @@ def _abstract(cfg):
     return nnx.eval_shape(lambda: DepthNet(cfg, rngs=nnx.Rngs(0)))
 
 
+def _output_shapes(net, *inputs):
+    """What an abstract network (``nnx.eval_shape``) returns for ``inputs``, traced only."""
+    graph, state = nnx.split(net)
+    return jax.eval_shape(lambda st, *a: nnx.merge(graph, st)(*a), state, *inputs)
+
+
 def test_one_encoder_width_one_is_sfmlearners_dispnets():
     assert count_params(_abstract(DepthNetConfig(semantic_encoder=False))) == 31_596_900
 
@@ -35,14 +41,15 @@ def test_dual_encoder_adds_a_semantic_encoder_and_wider_skips():
 @pytest.mark.parametrize("size", [(128, 416), (256, 832), (64, 192), (96, 320), (33, 47)])
 def test_shapes_at_any_size(size):
     h, w = size
-    net = DepthNet(DepthNetConfig(width=0.125), rngs=nnx.Rngs(0))
-    disps = jax.eval_shape(lambda x, s: net(x, s), jnp.zeros((2, h, w, 3)), jnp.zeros((2, h, w, 19)))
+    # Abstract networks: shapes only, nothing initialised or compiled.
+    net = _abstract(DepthNetConfig(width=0.125))
+    disps = _output_shapes(net, jax.ShapeDtypeStruct((2, h, w, 3), jnp.float32), jax.ShapeDtypeStruct((2, h, w, 19), jnp.float32))
     expected = [(2, h, w)]
     for _ in range(3):
         expected.append((2, -(-expected[-1][1] // 2), -(-expected[-1][2] // 2)))
     assert [d.shape for d in disps] == expected
-    pose = PoseNet(PoseNetConfig(width=0.25), rngs=nnx.Rngs(0))
-    assert jax.eval_shape(pose, jnp.zeros((2, h, w, 9))).shape == (2, 2, 6)
+    pose = nnx.eval_shape(lambda: PoseNet(PoseNetConfig(width=0.25), rngs=nnx.Rngs(0)))
+    assert _output_shapes(pose, jax.ShapeDtypeStruct((2, h, w, 9), jnp.float32)).shape == (2, 2, 6)
 
 
 def test_full_width_shapes_at_the_papers_resolution():

@@ -22,6 +22,7 @@ from sdjax import _native, cli
 from sdjax.models import DepthNet, DepthNetConfig
 from sdjax.models import layers as L
 from sdjax.models import onednn
+from tests.models.nets import depth_graphs
 
 pytestmark = pytest.mark.float64  # float64 arrays: jax_enable_x64 (tests/conftest.py)
 
@@ -144,12 +145,10 @@ def test_the_kernel_clock_is_none_without_the_extension(fresh_extension, tmp_pat
 def test_layers_and_network_under_onednn_equal_xla():
     """Conv / ConvTranspose / the whole dual-encoder network: the same parameters, the same
     function and gradients under "onednn" as under "xla" (tiny levels take "fast")."""
-    cfg = dict(width=0.125)
-    ours = DepthNet(DepthNetConfig(**cfg), conv_impl="onednn", rngs=nnx.Rngs(0))
-    plain = DepthNet(DepthNetConfig(**cfg), conv_impl="xla", rngs=nnx.Rngs(0))
+    go, po, gp = depth_graphs("onednn")
+    pp = po
+    ours = nnx.merge(go, po)
     assert {m.impl for _, m in nnx.iter_modules(ours) if isinstance(m, (L.Conv, L.ConvTranspose))} == {"onednn"}
-    go, po = nnx.split(ours, nnx.Param)
-    gp, pp = nnx.split(plain, nnx.Param)
     rng = np.random.default_rng(5)
     x = jnp.asarray(rng.uniform(size=(2, 64, 96, 3)), jnp.float32)
     s = jax.nn.one_hot(jnp.asarray(rng.integers(0, 19, (2, 64, 96))), 19, dtype=x.dtype)
