@@ -53,17 +53,15 @@ class Model:
         return jax.jit(lambda params, stacks: predict_poses(self, params, stacks))
 
 
-def init_model(depth: DepthNetConfig = DepthNetConfig(), pose: PoseNetConfig = PoseNetConfig(), *, seed: int = 0,
-               conv_impl: str = "auto") -> tuple[Model, dict]:
-    """Builds both networks, seeded by ``seed``; returns the model and its parameters.
-
-    ``conv_impl`` is ``DepthNet``'s: how the convolutions run, not what they compute (the
-    parameters are the same under every choice).
-    """
+@functools.lru_cache(maxsize=32)
+def _initializer(depth: DepthNetConfig, pose: PoseNetConfig, conv_impl: str):
+    """The networks' graphs and their initializers compiled as one program ``key -> params``,
+    once per process for each architecture: the seed is an argument, so every seed shares
+    it (``nnx.Rngs(key)`` draws what ``nnx.Rngs(seed)`` does)."""
     graphs = {}
 
-    def build():
-        rngs = nnx.Rngs(seed)
+    def build(key):
+        rngs = nnx.Rngs(key)
         params = {}
         for name, net in (("depth", DepthNet(depth, conv_impl=conv_impl, rngs=rngs)), ("pose", PoseNet(pose, rngs=rngs))):
             graphs[name], params[name] = nnx.split(net, nnx.Param)
@@ -76,7 +74,19 @@ def init_model(depth: DepthNetConfig = DepthNetConfig(), pose: PoseNetConfig = P
     # On this process's first device, as eager initialisation places them (in a
     # multi-process run, jax.devices()[0] may belong to another process).
     here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
-    params = jax.jit(build, out_shardings=here).lower().compile(compiler_options=options)()
+    compiled = jax.jit(build, out_shardings=here).lower(jax.random.key(0)).compile(compiler_options=options)
+    return graphs, compiled
+
+
+def init_model(depth: DepthNetConfig = DepthNetConfig(), pose: PoseNetConfig = PoseNetConfig(), *, seed: int = 0,
+               conv_impl: str = "auto") -> tuple[Model, dict]:
+    """Builds both networks, seeded by ``seed``; returns the model and its parameters.
+
+    ``conv_impl`` is ``DepthNet``'s: how the convolutions run, not what they compute (the
+    parameters are the same under every choice).
+    """
+    graphs, initialize = _initializer(depth, pose, conv_impl)
+    params = initialize(jax.random.key(seed))
     return Model(graphs["depth"], graphs["pose"], depth, pose), params
 
 

@@ -7,7 +7,9 @@ import functools
 import jax
 import numpy as np
 import pytest
+from flax import nnx
 
+from sdjax.models import DepthNet, PoseNet
 from sdjax.models.model import init_model as _init_model, predict_disparities
 from sdjax.models.warm_start import transfer
 from tests.train.tiny import TINY
@@ -21,6 +23,14 @@ def _with_seed(config, seed):
 
 def init_model(config):
     return _init_model(config.depth, config.pose, seed=config.seed)
+
+
+def _zeros(config):
+    """Parameters of ``config``'s networks with their shapes and zero values, built
+    abstractly: the shape checks read no values, and nothing is compiled for them."""
+    abstract = {name: nnx.split(nnx.eval_shape(lambda: net(cfg, rngs=nnx.Rngs(0))), nnx.Param)[1]
+                for name, net, cfg in (("depth", DepthNet, config.depth), ("pose", PoseNet, config.pose))}
+    return jax.tree.map(lambda a: np.zeros(a.shape, a.dtype), abstract)
 
 
 def _disparities(model, params, images, labels):
@@ -96,22 +106,19 @@ def test_dual_checkpoint_into_a_map_free_network_takes_rgb_encoder_decoder_and_p
 
 def test_a_different_width_is_an_error_naming_the_layer():
     wide = dataclasses.replace(TINY, depth=dataclasses.replace(TINY.depth, width=0.25))
-    _, source = init_model(wide)
-    _, target = init_model(TINY)
+    source, target = _zeros(wide), _zeros(TINY)
     with pytest.raises(ValueError, match=r"layer depth/(rgb|sem|upconvs|iconvs|predict)/.*(shape|channels)"):
         transfer(source, target, source_depth=wide.depth, target_depth=TINY.depth)
 
 
 def test_a_different_pose_width_is_an_error_naming_the_pose_layer():
-    _, source = init_model(dataclasses.replace(TINY, pose=dataclasses.replace(TINY.pose, width=0.25)))
-    _, target = init_model(TINY)
+    source, target = _zeros(dataclasses.replace(TINY, pose=dataclasses.replace(TINY.pose, width=0.25))), _zeros(TINY)
     with pytest.raises(ValueError, match=r"layer pose/.*shape"):
         transfer(source, target, source_depth=TINY.depth, target_depth=TINY.depth)
 
 
 def test_a_different_kernel_size_is_an_error():
     other = dataclasses.replace(TINY, depth=dataclasses.replace(TINY.depth, first_kernels=(5, 5, 7, 7)))
-    _, source = init_model(other)
-    _, target = init_model(TINY)
+    source, target = _zeros(other), _zeros(TINY)
     with pytest.raises(ValueError, match=r"layer depth/(rgb|sem)/layers/0/kernel: the checkpoint has shape \(5, 5"):
         transfer(source, target, source_depth=other.depth, target_depth=TINY.depth)
