@@ -13,7 +13,7 @@ from sdjax.config import override
 from sdjax.errors import ArgumentError
 from sdjax.models import predict_depths, predict_pair_poses
 from sdjax.train import load_trained, train
-from tests.train.tiny import TINY
+from tests.train.tiny import SMOOTH, TINY
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 #: A workdir written by sdjax before the pose and runtime fields moved (1 step, 32 x 32).
@@ -34,13 +34,11 @@ def test_an_old_checkpoint_loads_and_predicts_what_it_did():
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """The same 4 steps uninterrupted, and 2 steps resumed to 4 with other kernels.
-
-    Without the auto-mask and the semantic mismatch mask, as in
-    ``tests/train/test_step.py``: their discrete per-pixel choices turn the kernels'
-    float32 rounding into a flipped near-tie pixel, which moves the loss by that pixel's
-    whole share (measured here with them on: 1.3e-4 of the movement, against 7e-7 off)."""
-    base = override(TINY, ["steps=4", "runtime.checkpoint_every=2", "loss.automask=false", "loss.semantic_mask=false"])
+    """The same 4 steps uninterrupted, and 2 steps resumed to 4 with other kernels, of the
+    smooth TINY (``tests.train.tiny.SMOOTH``: the kernels' float32 rounding would otherwise
+    flip near-tie pixels of the masks; measured at lr 1e-3 with them on: 1.3e-4 of the
+    movement, against 7e-7 off)."""
+    base = override(TINY, [*SMOOTH, "steps=4", "runtime.checkpoint_every=2"])
     root = tmp_path_factory.mktemp("resume")
     train(base, root / "straight", show_progress=False)
     train(override(base, ["steps=2"]), root / "resumed", show_progress=False)
@@ -63,9 +61,9 @@ def test_a_resume_with_other_kernels_continues_the_same_training(runs):
         differ += float(np.sum((a - b) ** 2))
         moved += float(np.sum((a - c) ** 2))
     # Steps 3-4 moved the weights; the two ways of taking them agree to float rounding
-    # (measured 7e-7 of the squared movement: Adam's step is ~lr wherever a gradient is
-    # near zero, so a rounding difference there moves a weight by a part of lr).
-    assert moved > 0 and differ < 1e-5 * moved, (differ, moved)
+    # (Adam's step is ~lr wherever a gradient is near zero, so a rounding difference there
+    # moves a weight by a part of lr).
+    assert moved > 0 and differ < 1e-5 * moved, (differ, moved, differ / moved)
     assert json.loads((root / "resumed" / "config.json").read_text())["runtime"]["conv_impl"] == "fast"
 
 

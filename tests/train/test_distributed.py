@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 
 import jax
@@ -15,55 +14,52 @@ import numpy as np
 import pytest
 
 from sdjax.cli import main
-from sdjax.train.distributed import ProcessFailed, launch_local
-from sdjax.train.distributed import free_port
+from sdjax.config import override
+from sdjax.data.pipeline import SyntheticSource
+from sdjax.train import create, make_optimizer, make_train_step, shard
+from sdjax.train.distributed import ProcessFailed, free_port, launch_local
 from tests.train.test_loop import ROOT, _cli, _final_params, _signal_after_step
-from tests.train.tiny import CONFIG_FILE
+from tests.train.tiny import CONFIG_FILE, SMOOTH, TINY
 
 ENV = dict(os.environ, JAX_ENABLE_X64="0")
 #: The survivor's wait for a killed peer (--heartbeat-timeout; the default is 60 s).
 HEARTBEAT_S = 10
 
 
-#: TINY without the auto-mask and the mask M, at lr 2e-4: their hard per-pixel selections
-#: turn a float rounding that differs between one and two devices into a flipped near-tie
-#: pixel, which moves the loss by that pixel's whole share (~1e-5); without them the step is
-#: smooth, and the tolerances below are parts of Adam's first step, ~lr. The two tests here
-#: share its two-device program (the persistent compilation cache; this module runs on one
-#: worker, in this order).
-SETS = ["lr=2e-4", "loss.automask=false", "loss.semantic_mask=false"]
-SHARDED = textwrap.dedent('''
-    import json, jax, numpy as np
-    from sdjax.config import override
-    from sdjax.data.pipeline import SyntheticSource
-    from sdjax.train import create, make_optimizer, make_train_step, shard
-    from tests.train import tiny
-    TINY = override(tiny.TINY, SETS)
-    assert jax.device_count() == 2, jax.devices()
-    model, _ = create(TINY)
-    step = make_train_step(model, TINY.loss, make_optimizer(TINY))
-    src = SyntheticSource(seed=0, drives=2, frames=8, height=TINY.height, width=TINY.width, semantic_noise=0.5)
-    out = {}
-    for name, devices in (("one", jax.devices()[:1]), ("two", jax.devices())):
-        mesh = jax.make_mesh((len(devices),), ("data",), devices=devices, axis_types=(jax.sharding.AxisType.Auto,))
-        _, state = create(TINY)
-        state, metrics = step(*shard(state, src.batch(0, TINY.batch_size), mesh))
-        out[name] = {"loss": float(metrics["loss"]),
-                     "params": [np.asarray(x).ravel()[:50].tolist() for x in jax.tree.leaves(state.params)]}
-        out[name]["sharded"] = str(jax.tree.leaves(state.params)[0].sharding)
-    print(json.dumps(out))
-''').replace("SETS", repr(SETS))
+#: The smooth TINY (tests.train.tiny.SMOOTH). The two tests here share its two-device
+#: program (the persistent compilation cache; this module runs on one worker, in this order),
+#: and the first shares its one-device program with tests/train/test_checkpoint.py.
+SETS = SMOOTH
+#: Two CPU devices in one process.
+TWO_DEVICES = "--xla_force_host_platform_device_count=2"
+
+
+def first_step(devices) -> dict:
+    """One data-parallel step of the smooth TINY over ``devices`` from its initial state: the
+    loss and the first 50 values of each parameter."""
+    config = override(TINY, SETS)
+    model, state = create(config)
+    step = make_train_step(model, config.loss, make_optimizer(config), ss_impl=config.runtime.ss_impl)
+    d = config.data
+    src = SyntheticSource(seed=config.seed, drives=d.train_drives, frames=d.frames_per_drive, height=config.height,
+                          width=config.width, semantic_noise=d.semantic_noise)
+    mesh = jax.make_mesh((len(devices),), ("data",), devices=devices, axis_types=(jax.sharding.AxisType.Auto,))
+    state, metrics = step(*shard(state, src.batch(0, config.batch_size), mesh))
+    return {"loss": float(metrics["loss"]), "params": [np.asarray(x).ravel()[:50].tolist() for x in jax.tree.leaves(state.params)]}
 
 
 def test_two_devices_give_the_single_device_result():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_ENABLE_X64="0")
-    out = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    code = ("import json, jax; from tests.train.test_distributed import first_step; "
+            "assert jax.device_count() == 2, jax.devices(); print(json.dumps(first_step(jax.devices())))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=ROOT,
+                         env=dict(os.environ, XLA_FLAGS=TWO_DEVICES, JAX_ENABLE_X64="0"))
     assert out.returncode == 0, out.stderr[-3000:]
-    res = json.loads(out.stdout.strip().splitlines()[-1])
-    np.testing.assert_allclose(res["two"]["loss"], res["one"]["loss"], rtol=1e-5)
+    two = json.loads(out.stdout.strip().splitlines()[-1])
+    one = first_step(jax.devices()[:1])  # here: one device, the program of test_checkpoint's runs
+    np.testing.assert_allclose(two["loss"], one["loss"], rtol=1e-5)
     # Adam's first update is about lr * g / |g|: for a gradient near zero, rounding
     # differences between the two layouts move it by a visible part of lr (2e-4).
-    for a, b in zip(res["one"]["params"], res["two"]["params"]):
+    for a, b in zip(one["params"], two["params"]):
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
 
 
@@ -77,7 +73,7 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tm
     t0 = time.monotonic()
     sets = [a for s in SETS for a in ("--set", s)]
     one = subprocess.run(_cli(tmp_path / "one", config_file, *sets), cwd=ROOT, capture_output=True, text=True, timeout=600,
-                         env=dict(ENV, XLA_FLAGS="--xla_force_host_platform_device_count=2"))
+                         env=dict(ENV, XLA_FLAGS=TWO_DEVICES))
     assert one.returncode == 0, one.stderr[-2000:]
     print(f"one process, two devices: {time.monotonic() - t0:.0f} s")
 
