@@ -13,6 +13,7 @@ import jax
 import numpy as np
 import pytest
 
+from sdjax.cli import main
 from sdjax.config import load_config, override
 from sdjax.data.pipeline import SyntheticSource
 from sdjax.train import Checkpoints, NonFiniteError, create, load_trained, train
@@ -179,13 +180,14 @@ def test_set_parses_nested_and_tuple_fields():
     assert load_config("kitti_odom").data.split == "odom"
 
 
-def test_cli_reports_bad_config_and_unknown_names(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "sdjax", "train", "--config", "nope", "--workdir", str(tmp_path)],
-                         capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert out.returncode == 2 and "no such config file" in out.stderr and "synthetic_small" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "sdjax", "train", "--config", "synthetic_small", "--workdir",
-                          str(tmp_path), "--set", "lr=-1"], capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert out.returncode == 2 and "config lr: must be positive" in out.stderr
+def test_cli_reports_bad_config_and_unknown_names(tmp_path, capsys):
+    # In this process: the same argument handling as `python -m sdjax`, without its start-up.
+    for args, messages in ((["--config", "nope"], ["no such config file", "synthetic_small"]),
+                           (["--config", "synthetic_small", "--set", "lr=-1"], ["config lr: must be positive"])):
+        with pytest.raises(SystemExit) as e:
+            main(["train", *args, "--workdir", str(tmp_path)])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and all(m in err for m in messages), (e.value.code, err)
 
 
 def _signal_at_line(proc, text, sig, delay=0.0):
