@@ -57,3 +57,24 @@ def trained_tiny(tmp_path_factory, request):
             train(LEARNED, workdir, show_progress=False)
             (workdir / "trained").touch()
     return workdir
+
+
+@pytest.fixture
+def sdjax_cli(capsys):
+    """``run(*argv) -> (exit status, stdout, stderr)``: ``sdjax`` in this process, with the
+    same parsing and error handling as ``python -m sdjax`` without a new interpreter's
+    start-up (seconds each). The tests that need the real process (signals, exit on a
+    crash, the entry point itself) start one."""
+    from sdjax.cli import main
+
+    def run(*argv):
+        try:
+            code = main([str(a) for a in argv])
+        except SystemExit as e:
+            code = e.code
+        captured = capsys.readouterr()
+        if isinstance(code, str):  # sys.exit(message): the interpreter prints it, status 1
+            return 1, captured.out, captured.err + code + "\n"
+        return code or 0, captured.out, captured.err
+
+    return run

@@ -1,7 +1,5 @@
 """Images and label maps: bad files give errors naming them; the labelId converter."""
 
-import subprocess
-import sys
 
 import cv2
 import numpy as np
@@ -59,16 +57,14 @@ def test_labelid_table():
         sem.labelids_to_trainids(np.array([3, 34, 40]))
 
 
-def test_convert_labels_cli(tmp_path):
+def test_convert_labels_cli(tmp_path, sdjax_cli):
     src = tmp_path / "in" / "drive" / "data"
     src.mkdir(parents=True)
     cv2.imwrite(str(src / "0000000000.png"), np.array([[7, 26], [23, 4]], np.uint8))
-    run = subprocess.run([sys.executable, "-m", "sdjax", "kitti", "convert-labels", "--input", str(tmp_path / "in"),
-                          "--out", str(tmp_path / "out"), "--no-progress"], capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
+    code, _, err = sdjax_cli("kitti", "convert-labels", "--input", tmp_path / "in", "--out", tmp_path / "out", "--no-progress")
+    assert code == 0, err
     out = read_labels(tmp_path / "out" / "drive" / "data" / "0000000000.png")
     np.testing.assert_array_equal(out, [[sem.ROAD, sem.CAR], [sem.SKY, 255]])
     cv2.imwrite(str(src / "0000000001.png"), np.array([[50]], np.uint8))
-    run = subprocess.run([sys.executable, "-m", "sdjax", "kitti", "convert-labels", "--input", str(tmp_path / "in"),
-                          "--out", str(tmp_path / "out"), "--no-progress"], capture_output=True, text=True, timeout=120)
-    assert run.returncode == 2 and "0000000001.png: not Cityscapes labelIds (0..33): found 50" in run.stderr
+    code, _, err = sdjax_cli("kitti", "convert-labels", "--input", tmp_path / "in", "--out", tmp_path / "out", "--no-progress")
+    assert code == 2 and "0000000001.png: not Cityscapes labelIds (0..33): found 50" in err

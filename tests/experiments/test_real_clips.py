@@ -3,8 +3,6 @@ which cells are test-time adaptation and which cross-clip), its clock and its ar
 errors, on finished results (the training itself is ``sdjax.train``'s, tested there)."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -75,10 +73,10 @@ def test_table_statistics_counts_and_protocol_tags(rc):
     (["--seeds", "1", "1"], "--seeds: expected distinct seeds"),
     (["--data", "/nowhere"], "--data: /nowhere: no such folder"),
 ])
-def test_bad_arguments_are_refused_before_anything_runs(tmp_path, args, message):
-    run = subprocess.run([sys.executable, str(SCRIPT), "--workdir", str(tmp_path / "w"), *args], capture_output=True,
-                         text=True, timeout=120)
-    assert run.returncode == 2 and message in run.stderr and not (tmp_path / "w").exists()
+def test_bad_arguments_are_refused_before_anything_runs(rc, tmp_path, args, message, capsys):
+    with pytest.raises(SystemExit) as e:  # the script's main, in this process
+        rc.main(["--workdir", str(tmp_path / "w"), *args])
+    assert e.value.code == 2 and message in capsys.readouterr().err and not (tmp_path / "w").exists()
 
 
 def test_publish_copies_the_table_numbers_and_the_first_seeds_figures(rc, tmp_path):

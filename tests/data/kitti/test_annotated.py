@@ -104,17 +104,14 @@ def test_export_gt_cli_and_the_benchmark_protocol(tmp_path):
     assert max(float(g.max()) for g in quantised) > 80
 
 
-def test_export_gt_without_a_source_folder_is_refused(tmp_path):
+def test_export_gt_without_a_source_folder_is_refused(tmp_path, sdjax_cli):
     split = tmp_path / "test_files.txt"
     split.write_text(f"{DRIVE} 5 l\n")
-    run = subprocess.run([sys.executable, "-m", "sdjax", "kitti", "export-gt", "--split", str(split), "--source",
-                          "annotated", "--out", str(tmp_path / "gt.npz")], cwd=ROOT, capture_output=True, text=True,
-                         timeout=300)
-    assert run.returncode != 0 and "--annotated" in run.stderr and not (tmp_path / "gt.npz").exists()
-    run = subprocess.run([sys.executable, "-m", "sdjax", "kitti", "export-gt", "--split", str(split), "--annotated",
-                          str(tmp_path / "nowhere"), "--out", str(tmp_path / "gt.npz")], cwd=ROOT, capture_output=True,
-                         text=True, timeout=300)
-    assert run.returncode == 2 and "0000000005.png: annotated depth map not found" in run.stderr
+    code, _, err = sdjax_cli("kitti", "export-gt", "--split", split, "--source", "annotated", "--out", tmp_path / "gt.npz")
+    assert code != 0 and "--annotated" in err and not (tmp_path / "gt.npz").exists()
+    code, _, err = sdjax_cli("kitti", "export-gt", "--split", split, "--annotated", tmp_path / "nowhere", "--out",
+                             tmp_path / "gt.npz")
+    assert code == 2 and "0000000005.png: annotated depth map not found" in err
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason=f"no real annotated frame at {REAL} (../shared is absent)")

@@ -126,7 +126,6 @@ def test_cli_export_with_progress(tmp_path):
     (["--frames", "x"], "--frames"),
     (["--trajectory", "kitti:99"], "kitti:99"),
 ])
-def test_cli_bad_arguments(tmp_path, args, match):
-    out = subprocess.run([sys.executable, "-m", "sdjax", "synth", "export", "--out", str(tmp_path), *args],
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode != 0 and match in out.stderr
+def test_cli_bad_arguments(tmp_path, args, match, sdjax_cli):
+    code, _, err = sdjax_cli("synth", "export", "--out", tmp_path, *args)
+    assert code != 0 and match in err
