@@ -6,9 +6,8 @@ import json
 
 import pytest
 
-from tests.experiments.scripts import EXPERIMENTS, load_script
+from tests.experiments.scripts import load_script
 
-SCRIPT = EXPERIMENTS / "real_clips.py"
 
 
 @pytest.fixture(scope="module")
