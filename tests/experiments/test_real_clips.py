@@ -9,7 +9,6 @@ import pytest
 from tests.experiments.scripts import load_script
 
 
-
 @pytest.fixture(scope="module")
 def rc():
     return load_script("real_clips")
