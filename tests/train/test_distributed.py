@@ -26,9 +26,8 @@ ENV = dict(os.environ, JAX_ENABLE_X64="0")
 HEARTBEAT_S = 10
 
 
-#: The smooth TINY (tests.train.tiny.SMOOTH). The two tests here share its two-device
-#: program (the persistent compilation cache; this module runs on one worker, in this order),
-#: and the first shares its one-device program with tests/train/test_checkpoint.py.
+#: The smooth TINY (tests.train.tiny.SMOOTH): the two-device tests share one process (the
+#: ``two_devices`` fixture), and the one-device step runs test_checkpoint.py's program.
 SETS = SMOOTH
 #: Two CPU devices in one process.
 TWO_DEVICES = "--xla_force_host_platform_device_count=2"
@@ -48,13 +47,24 @@ def first_step(devices) -> dict:
     return {"loss": float(metrics["loss"]), "params": [np.asarray(x).ravel()[:50].tolist() for x in jax.tree.leaves(state.params)]}
 
 
-def test_two_devices_give_the_single_device_result():
-    code = ("import json, jax; from tests.train.test_distributed import first_step; "
-            "assert jax.device_count() == 2, jax.devices(); print(json.dumps(first_step(jax.devices())))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=ROOT,
-                         env=dict(os.environ, XLA_FLAGS=TWO_DEVICES, JAX_ENABLE_X64="0"))
+@pytest.fixture(scope="module")
+def two_devices(tmp_path_factory):
+    """One process with two CPU devices: the smooth TINY's ``first_step`` over both, then
+    its whole run by ``train`` into ``workdir`` (the reference of the multi-process test).
+    One process for both: the run reuses the step the first traced and compiled."""
+    workdir = tmp_path_factory.mktemp("two_devices") / "run"
+    code = ("import json, sys, jax; from sdjax.config import override; from sdjax.train import train; "
+            "from tests.train.test_distributed import SETS, first_step; from tests.train.tiny import TINY; "
+            "assert jax.device_count() == 2, jax.devices(); step = first_step(jax.devices()); "
+            "train(override(TINY, SETS), sys.argv[1], show_progress=False); print(json.dumps(step))")
+    out = subprocess.run([sys.executable, "-c", code, str(workdir)], capture_output=True, text=True, timeout=600,
+                         cwd=ROOT, env=dict(ENV, XLA_FLAGS=TWO_DEVICES))
     assert out.returncode == 0, out.stderr[-3000:]
-    two = json.loads(out.stdout.strip().splitlines()[-1])
+    return json.loads(out.stdout.strip().splitlines()[-1]), workdir
+
+
+def test_two_devices_give_the_single_device_result(two_devices):
+    two, _ = two_devices
     one = first_step(jax.devices()[:1])  # here: one device, the program of test_checkpoint's runs
     np.testing.assert_allclose(two["loss"], one["loss"], rtol=1e-5)
     # Adam's first update is about lr * g / |g|: for a gradient near zero, rounding
@@ -67,15 +77,12 @@ def _metrics(workdir):
     return [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines()]
 
 
-def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tmp_path):
+def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(two_devices, tmp_path):
+    _, reference = two_devices  # one process, two devices
     config_file = tmp_path / "tiny.py"
     config_file.write_text(CONFIG_FILE)
     t0 = time.monotonic()
     sets = [a for s in SETS for a in ("--set", s)]
-    one = subprocess.run(_cli(tmp_path / "one", config_file, *sets), cwd=ROOT, capture_output=True, text=True, timeout=600,
-                         env=dict(ENV, XLA_FLAGS=TWO_DEVICES))
-    assert one.returncode == 0, one.stderr[-2000:]
-    print(f"one process, two devices: {time.monotonic() - t0:.0f} s")
 
     # Two processes of one CPU device each, started by hand as on two hosts; process 1 is
     # killed after step 9 (checkpoint 4 complete, 8 perhaps mid-save).
@@ -108,13 +115,13 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tm
 
     # The same losses at every step, and the same final parameters. Observed bit-identical
     # (the all-reduce of two shards adds the same two numbers either way); 1e-6 allowed.
-    a, b = _metrics(tmp_path / "one"), _metrics(run)
+    a, b = _metrics(reference), _metrics(run)
     assert [r["step"] for r in a] == [r["step"] for r in b] == list(range(1, 13))
     for ra, rb in zip(a, b):
         assert ra.keys() == rb.keys()
         for key in ra.keys() - {"steps_per_s"}:  # every loss term and diagnostic
             np.testing.assert_allclose(rb[key], ra[key], rtol=1e-6, atol=1e-9, err_msg=f"step {ra['step']} {key}")
-    step_a, _, params_a = _final_params(tmp_path / "one")
+    step_a, _, params_a = _final_params(reference)
     step_b, meta, params_b = _final_params(run)
     assert step_a == step_b == meta["step"] == 12
     for pa, pb in zip(jax.tree.leaves(params_a), jax.tree.leaves(params_b)):
