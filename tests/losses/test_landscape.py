@@ -129,10 +129,10 @@ def test_point_loss_does_not_reward_shrinking_the_scene():
     D, T = jnp.asarray(s["depths"]), jnp.asarray(s["T"])
     for error in ("relative", "metric"):
         cfg = L.ObjectiveConfig(terms=("3d",), point_error=error)
-        value = lambda k: float(jnp.mean(jax.vmap(  # noqa: E731
+        value = jax.jit(lambda k: jnp.mean(jax.vmap(  # noqa: E731
             lambda im, d, t, sem, K: L.objective(im, d, t, sem, K, config=cfg)[1]["3d"])(
             s["images"], D * k, T.at[..., :3, 3].multiply(k), s["semantics"], s["K"])))
-        small, truth = value(0.05), value(1.0)
+        small, truth = float(value(0.05)), float(value(1.0))
         if error == "relative":
             np.testing.assert_allclose(small, truth, rtol=1e-4)
         else:  # the paper's metric pe: a 20x smaller scene scores 20x lower
@@ -171,10 +171,14 @@ def test_the_auto_mask_zero_fill_prefers_sideways_motion_at_an_init_like_depth()
     side = jnp.stack([t[..., 2], t[..., 1], -t[..., 0]], axis=-1)  # turned 90 degrees about y
     T_side = T_fwd.at[..., :3, 3].set(side)
 
-    def img(fill, T):
+    @functools.partial(jax.jit, static_argnums=0)
+    def _img(fill, T):
         cfg = L.ObjectiveConfig(terms=("img",), automask_fill=fill)
-        return float(jnp.mean(jax.vmap(lambda im, d, tt, sem, K: L.objective(im, d, tt, sem, K, config=cfg)[1]["img"])(
-            s["images"], D, T, s["semantics"], s["K"])))
+        return jnp.mean(jax.vmap(lambda im, d, tt, sem, K: L.objective(im, d, tt, sem, K, config=cfg)[1]["img"])(
+            s["images"], D, T, s["semantics"], s["K"]))
+
+    def img(fill, T):
+        return float(_img(fill, T))
 
     assert img("identity", T_fwd) < img("identity", T_side)
     assert img("zero", T_side) < img("zero", T_fwd)

@@ -39,10 +39,11 @@ def test_point_error_vanishes_for_exact_depth_on_a_plane():
 def test_l3d_is_near_zero_at_truth_and_grows_with_errors(error, factor):
     s = scenes.static_scene()
     T = scenes.poses(s)
-    value, maps = _l3d(s, s.depths, T, error=error)
+    l3d = jax.jit(lambda depths, poses: _l3d_jnp(s, depths, poses, error=error))  # one compile for the four
+    value, maps = l3d(s.depths, T)
     assert float(np.median(maps["pe"])) < 1e-4
     for depths, poses in [(s.depths * 0.5, T), (s.depths * 1.5, T), (s.depths, scenes.perturb(T, [0.3, 0, 0, 0, 0.02, 0]))]:
-        assert float(_l3d(s, depths, poses, error=error)[0]) > factor * float(value)
+        assert float(l3d(depths, poses)[0]) > factor * float(value)
 
 
 def test_relative_point_error_is_the_metric_one_over_the_mean_depth():
@@ -82,16 +83,17 @@ def test_l3d_masking_takes_the_other_source_or_drops_the_pixel():
 def test_l3d_gradients_are_finite_with_out_of_view_reprojections():
     s = scenes.static_scene()
     T = scenes.perturb(scenes.poses(s), [30.0, 0, 0, 0, 0.5, 0])
-    g = jax.grad(lambda d: _l3d_jnp(s, d, T))(s.depths)
+    g = jax.jit(jax.grad(lambda d: _l3d_jnp(s, d, T)[0]))(s.depths)  # one compile, not one per operation
     assert np.all(np.isfinite(g))
 
 
-def _l3d_jnp(s, depths, T):
+def _l3d_jnp(s, depths, T, error="relative"):
+    """``_l3d`` without numpy conversions (traceable): ``(L_3D, maps)``."""
     import jax.numpy as jnp
 
     uv = jnp.stack([G.reproject(depths[1], T[i], s.K)[0] for i in range(2)])
     return L.point_loss(G.backproject(depths[1], s.K), depths[jnp.array([0, 2])], uv, G.se3_inverse(T),
-                        jnp.zeros((2, 48, 160)), s.K)[0]
+                        jnp.zeros((2,) + depths.shape[1:]), s.K, error=error)
 
 
 def test_bad_input():
