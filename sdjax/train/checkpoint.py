@@ -83,6 +83,18 @@ class Checkpoints:
                 self._damaged(step, e)
         return None
 
+    def check_latest(self, check) -> None:
+        """``check(saved_config_dict)`` on the newest checkpoint whose stored config reads,
+        before anything is built for the run (a refused resume costs no compilation);
+        unreadable ones are left for ``restore_latest`` to move aside."""
+        for step in reversed(self.steps()):
+            try:
+                saved = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]["config"]
+            except Exception:  # noqa: BLE001 - restore_latest warns and moves it aside
+                continue
+            check(saved)
+            return
+
     def _damaged(self, step: int, error: Exception) -> None:
         moved = self._move_aside(step)
         warnings.warn(f"checkpoint {self.directory / str(step)} could not be restored ({type(error).__name__}: "

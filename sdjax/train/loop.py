@@ -315,14 +315,16 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
 def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, init_from, stop: dict) -> dict:
     if init_from is not None and not Path(init_from).exists():  # before anything compiles
         raise ArgumentError("{init_from}: no such directory", init_from=init_from)
-    model, fresh = create(config)
-    m = mesh()
-    # Placed once, before the restore: the checkpoint is read straight into the replicated
-    # layout (with several processes, no process could place a host copy afterwards).
-    state = replicate(fresh, m)
     ckpt = Checkpoints(workdir / "checkpoints", config)
+    check = lambda saved: _check_resumable(saved, config, ckpt.directory)  # noqa: E731
     try:
-        restored = ckpt.restore_latest(state, check=lambda saved: _check_resumable(saved, config, ckpt.directory))
+        ckpt.check_latest(check)  # a resume of another run is refused before anything is built
+        model, fresh = create(config)
+        m = mesh()
+        # Placed once, before the restore: the checkpoint is read straight into the replicated
+        # layout (with several processes, no process could place a host copy afterwards).
+        state = replicate(fresh, m)
+        restored = ckpt.restore_latest(state, check=check)
     except BaseException:
         ckpt.close()
         raise
