@@ -1,8 +1,5 @@
 """LiDAR ground truth: against the rendered depth, monodepth2's conventions, export-gt."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -89,14 +86,13 @@ def test_bad_velodyne_file(tmp_path):
         load_velodyne_points(path)
 
 
-def test_export_gt_cli_writes_one_map_per_test_frame_in_order(kitti_export, tmp_path):
+def test_export_gt_cli_writes_one_map_per_test_frame_in_order(kitti_export, tmp_path, sdjax_cli):
     root, _ = kitti_export
     split = root / "splits" / "synthetic" / "test_files.txt"
     out = tmp_path / "gt_depths.npz"
-    run = subprocess.run([sys.executable, "-m", "sdjax", "kitti", "export-gt", "--root", str(root), "--split",
-                          str(split), "--out", str(out.with_suffix(""))], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr
-    assert f"to {out}" in run.stdout  # the name numpy really writes, .npz appended
+    code, stdout, err = sdjax_cli("kitti", "export-gt", "--root", root, "--split", split, "--out", out.with_suffix(""))
+    assert code == 0, err
+    assert f"to {out}" in stdout  # the name numpy really writes, .npz appended
     saved = np.load(out, allow_pickle=True)
     lines = read_split(split)
     assert saved["data"].shape == (len(lines), H, W)
