@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from sdjax.data.kitti import KittiRaw, read_split
-from sdjax.data.trajectory import read_poses, write_kitti, write_tum
+from sdjax.data.trajectory import read_poses, write_tum
 from sdjax.data.synthetic.export import export
 
 TINY = ["--config", "synthetic_small", "--set", "height=32", "--set", "width=96", "--set", "batch_size=2",

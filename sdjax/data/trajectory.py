@@ -182,7 +182,7 @@ def read_matched(pred, gt) -> tuple[np.ndarray, np.ndarray]:
             raise ArgumentError(f"{{pred}}: no pose of {{gt}} within {TUM_MAX_DIFF_S} s of timestamp "
                                 f"{t_pred[far.argmax()]:.6f} ({int(far.sum())} such)", pred=pred, gt=gt)
         if len(set(nearest)) != len(nearest):
-            raise ArgumentError(f"{{pred}}: two poses match one pose of {{gt}} (timestamps closer than the "
+            raise ArgumentError("{pred}: two poses match one pose of {gt} (timestamps closer than the "
                                 "ground truth's)", pred=pred, gt=gt)
         frames = nearest
     else:

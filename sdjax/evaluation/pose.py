@@ -8,13 +8,11 @@ frame ``i``), chained into a trajectory by ``chain``.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sdjax.geometry.se3 import _matrix_to_quaternion, so3_exp, so3_log
+from sdjax.geometry.se3 import so3_exp, so3_log
 
 LENGTHS = (100, 200, 300, 400, 500, 600, 700, 800)  # KITTI odometry segment lengths (m)
 ALIGNMENTS = ("sim3", "se3", "none")

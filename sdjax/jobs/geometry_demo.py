@@ -74,7 +74,7 @@ def _figure(path: Path, target, rows) -> None:
             (source, f"source {name}", {}),
             (warped, f"source {name} warped into t", {}),
             (err_plain, f"|I_t - I_{name}| (no warp)", {"cmap": "magma", "vmin": 0, "vmax": vmax}),
-            (err_warped, f"|I_t - warped| (exact depth+pose)", {"cmap": "magma", "vmin": 0, "vmax": vmax}),
+            (err_warped, "|I_t - warped| (exact depth+pose)", {"cmap": "magma", "vmin": 0, "vmax": vmax}),
         ]
         for ax, (img, title, kw) in zip(ax_row, panels):
             ax.imshow(np.clip(img, 0, 1) if img.ndim == 3 else img, **kw)
