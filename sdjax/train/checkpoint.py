@@ -70,8 +70,7 @@ class Checkpoints:
         """
         for step in reversed(self.steps()):
             try:
-                meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-                saved = meta["config"]
+                saved = _saved_config(self.manager, step)
             except Exception as e:  # noqa: BLE001 - any failure to read means "damaged"
                 self._damaged(step, e)
                 continue
@@ -89,7 +88,7 @@ class Checkpoints:
         unreadable ones are left for ``restore_latest`` to move aside."""
         for step in reversed(self.steps()):
             try:
-                saved = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]["config"]
+                saved = _saved_config(self.manager, step)
             except Exception:  # noqa: BLE001 - restore_latest warns and moves it aside
                 continue
             check(saved)
@@ -167,10 +166,14 @@ def load_trained(checkpoint: str | Path, *, step: int | None = None,
         manager.close()
 
 
+def _saved_config(manager, step: int) -> dict:
+    """The config stored with the checkpoint of ``step`` (its arrays are not read)."""
+    return manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]["config"]
+
+
 def _load_step(manager, step: int, path: Path, conv_impl: str) -> tuple[Model, dict, TrainConfig]:
     try:
-        meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-        config = from_dict(meta["config"])
+        config = from_dict(_saved_config(manager, step))
     except Exception as e:  # noqa: BLE001 - anything unreadable here is "not ours"
         raise ArgumentError(f"{{checkpoint}}: step {step} is not an sdjax checkpoint (no readable config: "
                             f"{type(e).__name__}: {str(e)[:200]})", checkpoint=path) from None

@@ -26,17 +26,16 @@ ENV = dict(os.environ, JAX_ENABLE_X64="0")
 HEARTBEAT_S = 10
 
 
-#: The smooth TINY (tests.train.tiny.SMOOTH): the two-device tests share one process (the
-#: ``two_devices`` fixture), and the one-device step runs test_checkpoint.py's program.
-SETS = SMOOTH
-#: Two CPU devices in one process.
+#: Two CPU devices in one process. The tests here train the smooth TINY
+#: (tests.train.tiny.SMOOTH): the two-device ones share one process (the ``two_devices``
+#: fixture), and the one-device step runs test_checkpoint.py's program.
 TWO_DEVICES = "--xla_force_host_platform_device_count=2"
 
 
 def first_step(devices) -> dict:
     """One data-parallel step of the smooth TINY over ``devices`` from its initial state: the
     loss and the first 50 values of each parameter."""
-    config = override(TINY, SETS)
+    config = override(TINY, SMOOTH)
     model, state = create(config)
     step = make_train_step(model, config.loss, make_optimizer(config), ss_impl=config.runtime.ss_impl)
     d = config.data
@@ -54,9 +53,9 @@ def two_devices(tmp_path_factory):
     One process for both: the run reuses the step the first traced and compiled."""
     workdir = tmp_path_factory.mktemp("two_devices") / "run"
     code = ("import json, sys, jax; from sdjax.config import override; from sdjax.train import train; "
-            "from tests.train.test_distributed import SETS, first_step; from tests.train.tiny import TINY; "
+            "from tests.train.test_distributed import first_step; from tests.train.tiny import SMOOTH, TINY; "
             "assert jax.device_count() == 2, jax.devices(); step = first_step(jax.devices()); "
-            "train(override(TINY, SETS), sys.argv[1], show_progress=False); print(json.dumps(step))")
+            "train(override(TINY, SMOOTH), sys.argv[1], show_progress=False); print(json.dumps(step))")
     out = subprocess.run([sys.executable, "-c", code, str(workdir)], capture_output=True, text=True, timeout=600,
                          cwd=ROOT, env=dict(ENV, XLA_FLAGS=TWO_DEVICES))
     assert out.returncode == 0, out.stderr[-3000:]
@@ -82,7 +81,7 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tw
     config_file = tmp_path / "tiny.py"
     config_file.write_text(CONFIG_FILE)
     t0 = time.monotonic()
-    sets = [a for s in SETS for a in ("--set", s)]
+    sets = [a for s in SMOOTH for a in ("--set", s)]
 
     # Two processes of one CPU device each, started by hand as on two hosts; process 1 is
     # killed after step 9 (checkpoint 4 complete, 8 perhaps mid-save).

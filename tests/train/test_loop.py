@@ -13,7 +13,6 @@ import jax
 import numpy as np
 import pytest
 
-from sdjax.cli import main
 from sdjax.config import load_config, override
 from sdjax.data.pipeline import SyntheticSource
 from sdjax.train import Checkpoints, NonFiniteError, create, load_trained, train
@@ -180,14 +179,11 @@ def test_set_parses_nested_and_tuple_fields():
     assert load_config("kitti_odom").data.split == "odom"
 
 
-def test_cli_reports_bad_config_and_unknown_names(tmp_path, capsys):
-    # In this process: the same argument handling as `python -m sdjax`, without its start-up.
+def test_cli_reports_bad_config_and_unknown_names(tmp_path, sdjax_cli):
     for args, messages in ((["--config", "nope"], ["no such config file", "synthetic_small"]),
                            (["--config", "synthetic_small", "--set", "lr=-1"], ["config lr: must be positive"])):
-        with pytest.raises(SystemExit) as e:
-            main(["train", *args, "--workdir", str(tmp_path)])
-        err = capsys.readouterr().err
-        assert e.value.code == 2 and all(m in err for m in messages), (e.value.code, err)
+        code, _, err = sdjax_cli("train", *args, "--workdir", tmp_path)
+        assert code == 2 and all(m in err for m in messages), (code, err)
 
 
 def _signal_at_line(proc, text, sig, delay=0.0):
