@@ -133,11 +133,13 @@ class TrainConfig:
     width: int = 832
     # Seed of parameters, data order and the auto-mask noise.
     seed: int = 0
-    # Adam (the paper: lr 2e-4, beta1 0.9, beta2 0.99), and the schedule: "constant" or
-    # "cosine" (decay to 0 over the run).
+    # Adam (the paper: lr 2e-4, beta1 0.9, beta2 0.99; its epsilon, which the paper does
+    # not give, is the common 1e-8), and the schedule: "constant" or "cosine" (decay to 0
+    # over the run).
     lr: float = 2e-4
     b1: float = 0.9
     b2: float = 0.99
+    eps: float = 1e-8
     lr_schedule: str = "constant"
     # The two networks, the loss and the data.
     depth: DepthNetConfig = DepthNetConfig()
@@ -165,6 +167,8 @@ class TrainConfig:
             raise ValueError(f"config height x width: at most {MAX_SIZE} a side, got {self.height} x {self.width}")
         if not (0 <= self.b1 < 1 and 0 <= self.b2 < 1):
             raise ValueError(f"config b1, b2: must lie in [0, 1), got {self.b1}, {self.b2}")
+        if not (self.eps > 0 and math.isfinite(self.eps)):
+            raise ValueError(f"config eps: must be positive and finite, got {self.eps}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"config lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
         if self.data.semantics != "none" and self.depth.semantic_encoder and self.depth.num_classes != NUM_CLASSES:

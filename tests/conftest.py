@@ -10,6 +10,12 @@ from pathlib import Path
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".pytest_cache" / "jax"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+# XLA:CPU's code generation at optimisation level 1, not its default: the suite's programs
+# compile for seconds to tens of seconds and run for milliseconds, and level 1 compiles
+# them about a quarter faster for about a tenth more run time (docs/measurements.md, "The
+# test suite's time"); results agree to float rounding. Inherited by the processes the
+# tests start; a level in the caller's own XLA_FLAGS comes later and wins.
+os.environ["XLA_FLAGS"] = " ".join(["--xla_backend_optimization_level=1", os.environ.get("XLA_FLAGS", "")]).strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

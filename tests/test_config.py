@@ -39,7 +39,7 @@ def test_identity_leaves_out_how_a_run_executes_and_how_far_it_goes():
                               "runtime.log_every=7", "runtime.keep_checkpoints=9", "steps=5000"])
     assert identity(runtime) == identity(base) and runtime != base
     for change in ("lr=0.5", "seed=3", "depth.width=0.5", "pose.width=0.25", "loss.w_ss=0.2", "data.flip=false",
-                   "batch_size=2", "height=96"):
+                   "batch_size=2", "height=96", "eps=1e-6"):
         assert identity(override(base, [change])) != identity(base), change
     cosine = override(base, ["lr_schedule=cosine"])
     assert identity(override(cosine, ["steps=5000"])) != identity(cosine)  # the schedule depends on steps

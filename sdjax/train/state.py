@@ -33,17 +33,18 @@ class TrainState:
 
 
 def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
-    """Adam with the config's betas, at a constant or cosine-decayed learning rate.
+    """Adam with the config's betas and epsilon, at a constant or cosine-decayed learning
+    rate.
 
     Equal settings give the same object, so that ``make_train_step`` finds the step it
     already traced for them."""
-    return _adam(config.lr, config.steps if config.lr_schedule == "cosine" else None, config.b1, config.b2)
+    return _adam(config.lr, config.steps if config.lr_schedule == "cosine" else None, config.b1, config.b2, config.eps)
 
 
 @functools.lru_cache(maxsize=32)
-def _adam(lr: float, cosine_steps: int | None, b1: float, b2: float) -> optax.GradientTransformation:
+def _adam(lr: float, cosine_steps: int | None, b1: float, b2: float, eps: float) -> optax.GradientTransformation:
     schedule = lr if cosine_steps is None else optax.cosine_decay_schedule(lr, cosine_steps)
-    return optax.adam(schedule, b1=b1, b2=b2)
+    return optax.adam(schedule, b1=b1, b2=b2, eps=eps)
 
 
 def build_model(config: TrainConfig) -> tuple[Model, dict]:

@@ -36,8 +36,8 @@ def test_an_old_checkpoint_loads_and_predicts_what_it_did():
 def runs(tmp_path_factory):
     """The same 4 steps uninterrupted, and 2 steps resumed to 4 with other kernels, of the
     smooth TINY (``tests.train.tiny.SMOOTH``: the kernels' float32 rounding would otherwise
-    flip near-tie pixels of the masks; measured at lr 1e-3 with them on: 1.3e-4 of the
-    movement, against 7e-7 off)."""
+    flip near-tie pixels of the masks and move Adam's updates of near-zero gradients;
+    measured at lr 1e-3 with the masks on: 1.3e-4 of the movement; smooth, 5e-12)."""
     base = override(TINY, [*SMOOTH, "steps=4", "runtime.checkpoint_every=2"])
     root = tmp_path_factory.mktemp("resume")
     train(base, root / "straight", show_progress=False)

@@ -22,20 +22,21 @@ from tests.train.test_loop import ROOT, _cli, _final_params, _signal_after_step
 from tests.train.tiny import CONFIG_FILE, SMOOTH, TINY
 
 ENV = dict(os.environ, JAX_ENABLE_X64="0")
-#: The survivor's wait for a killed peer (--heartbeat-timeout; the default is 60 s).
-HEARTBEAT_S = 10
+#: The survivor's wait for a killed peer (--heartbeat-timeout; the default is 60 s). At
+#: 10 s, both processes were once taken for dead while three compilations shared two cores.
+HEARTBEAT_S = 30
+#: The smooth TINY (tests.train.tiny.SMOOTH) with the kernels "auto" picks for several
+#: devices, named, so that one device and two run the same kernels and differ only by the
+#: split of the batch. Its one-device step is test_checkpoint.py's resume with other kernels.
+PARALLEL = [*SMOOTH, "runtime.conv_impl=fast", "runtime.ss_impl=xla"]
 
 
-#: Two CPU devices in one process. The tests here train the smooth TINY
-#: (tests.train.tiny.SMOOTH): the two-device ones share one process (the ``two_devices``
-#: fixture), and the one-device step runs test_checkpoint.py's program.
-TWO_DEVICES = "--xla_force_host_platform_device_count=2"
 
 
 def first_step(devices) -> dict:
-    """One data-parallel step of the smooth TINY over ``devices`` from its initial state: the
+    """One data-parallel step of ``PARALLEL`` over ``devices`` from its initial state: the
     loss and the first 50 values of each parameter."""
-    config = override(TINY, SMOOTH)
+    config = override(TINY, PARALLEL)
     model, state = create(config)
     step = make_train_step(model, config.loss, make_optimizer(config), ss_impl=config.runtime.ss_impl)
     d = config.data
@@ -48,26 +49,28 @@ def first_step(devices) -> dict:
 
 @pytest.fixture(scope="module")
 def two_devices(tmp_path_factory):
-    """One process with two CPU devices: the smooth TINY's ``first_step`` over both, then
+    """One process with two CPU devices: ``first_step`` over both, then
     its whole run by ``train`` into ``workdir`` (the reference of the multi-process test).
     One process for both: the run reuses the step the first traced and compiled."""
     workdir = tmp_path_factory.mktemp("two_devices") / "run"
     code = ("import json, sys, jax; from sdjax.config import override; from sdjax.train import train; "
-            "from tests.train.test_distributed import first_step; from tests.train.tiny import SMOOTH, TINY; "
+            "from tests.train.test_distributed import PARALLEL, first_step; from tests.train.tiny import TINY; "
             "assert jax.device_count() == 2, jax.devices(); step = first_step(jax.devices()); "
-            "train(override(TINY, SMOOTH), sys.argv[1], show_progress=False); print(json.dumps(step))")
+            "train(override(TINY, PARALLEL), sys.argv[1], show_progress=False); print(json.dumps(step))")
     out = subprocess.run([sys.executable, "-c", code, str(workdir)], capture_output=True, text=True, timeout=600,
-                         cwd=ROOT, env=dict(ENV, XLA_FLAGS=TWO_DEVICES))
+                         cwd=ROOT, env=dict(ENV, JAX_NUM_CPU_DEVICES="2"))
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1]), workdir
 
 
 def test_two_devices_give_the_single_device_result(two_devices):
     two, _ = two_devices
-    one = first_step(jax.devices()[:1])  # here: one device, the program of test_checkpoint's runs
-    np.testing.assert_allclose(two["loss"], one["loss"], rtol=1e-5)
-    # Adam's first update is about lr * g / |g|: for a gradient near zero, rounding
-    # differences between the two layouts move it by a visible part of lr (2e-4).
+    one = first_step(jax.devices()[:1])  # here: one device, the program of test_checkpoint's resume
+    # The loss sums its pixels in another order over two shards: measured 4e-6 apart (one
+    # example's loss instead of the batch's would be percents).
+    np.testing.assert_allclose(two["loss"], one["loss"], rtol=3e-5)
+    # Adam's first update, lr g / (|g| + eps), moves a weight whose gradient is near eps by
+    # a part of lr that rounding changes: measured 8e-7 apart at most, lr is 2e-4.
     for a, b in zip(one["params"], two["params"]):
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
 
@@ -81,7 +84,7 @@ def test_two_processes_train_as_one_with_two_devices_and_resume_after_sigkill(tw
     config_file = tmp_path / "tiny.py"
     config_file.write_text(CONFIG_FILE)
     t0 = time.monotonic()
-    sets = [a for s in SMOOTH for a in ("--set", s)]
+    sets = [a for s in PARALLEL for a in ("--set", s)]
 
     # Two processes of one CPU device each, started by hand as on two hosts; process 1 is
     # killed after step 9 (checkpoint 4 complete, 8 perhaps mid-save).

@@ -154,6 +154,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
     # Values that used to pass (issue 17): each now names its key.
     ("loss.road_classes=0,99", r"road_classes: expected trainIds in 0..18"),
     ("lr=inf", "config lr: must be positive and finite"),
+    ("eps=0", "config eps: must be positive and finite"),
     ("loss.w_ss=nan", "w_ss: must be a finite number"),
     ("seed=-1", "config seed: must be an integer >= 0"),
     ("pose.width=nan", "PoseNetConfig.width: must be positive and finite"),

@@ -5,6 +5,7 @@ One device against two: ``tests/train/test_distributed.py``."""
 import functools
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -98,5 +99,19 @@ def test_the_same_program_gives_the_same_jitted_step_and_another_does_not():
     assert make_train_step(model, no_mask.loss, make_optimizer(TINY)) is not step
     assert make_train_step(model, TINY.loss, make_optimizer(override(TINY, ["lr=2e-3"]))) is not step
     assert make_train_step(model, TINY.loss, make_optimizer(TINY), ss_impl="xla") is not step
+    assert make_train_step(model, TINY.loss, make_optimizer(override(TINY, ["eps=1e-6"]))) is not step
     cosine = override(TINY, ["lr_schedule=cosine"])
     assert make_optimizer(override(cosine, ["steps=20"])) is not make_optimizer(cosine)  # the schedule's length
+
+
+def test_adams_epsilon_is_the_configs():
+    # Adam's first update is -lr g / (|g| + eps): epsilon decides how far a weight whose
+    # gradient is near it moves.
+    from sdjax.config import override
+
+    params = {"w": jnp.zeros(3)}
+    g = jnp.asarray([1e-8, 1e-6, 1e-3])
+    for eps in (1e-8, 1e-6):
+        opt = make_optimizer(override(TINY, [f"eps={eps}", "lr=1.0"]))
+        update, _ = opt.update({"w": g}, opt.init(params), params)
+        np.testing.assert_allclose(-update["w"], g / (g + eps), rtol=1e-5)

@@ -24,20 +24,22 @@ LEARNED = dataclasses.replace(
     data=dataclasses.replace(TINY.data, train_drives=4, frames_per_drive=12, flip=False, color_jitter=False))
 
 
-#: TINY without the auto-mask and the mask M, at lr 2e-4, for the tests that compare two
-#: ways of running the same training (one device or two, one process or two, a resume with
-#: other kernels): the masks' hard per-pixel selections turn a float rounding that differs
-#: between the two ways into a flipped near-tie pixel, which moves the loss by that pixel's
-#: whole share (~1e-5); without them the step is smooth, and a tolerance can be a part of
-#: Adam's first step, ~lr. Those tests share its one-device program.
-SMOOTH = ["lr=2e-4", "loss.automask=false", "loss.semantic_mask=false"]
+#: TINY without the auto-mask and the mask M, at lr 2e-4 and Adam's epsilon 1e-6, for the
+#: tests that compare two ways of running the same training (one device or two, one
+#: process or two, a resume with other kernels): the masks' hard per-pixel selections turn
+#: a float rounding that differs between the two ways into a flipped near-tie pixel, which
+#: moves the loss by that pixel's whole share (~1e-5); and Adam's update, lr g / (|g| +
+#: eps), turns a rounding of 1e-9 in a gradient of 1e-8 into a tenth of lr at epsilon 1e-8
+#: (observed), a thousandth at 1e-6. Without them the step is smooth, and a tolerance can
+#: be a part of Adam's first step, ~lr. Those tests share its one-device program.
+SMOOTH = ["lr=2e-4", "eps=1e-6", "loss.automask=false", "loss.semantic_mask=false"]
 
 
 def program(config: TrainConfig) -> tuple:
     """What decides a run's compiled training step (``make_train_step``'s key and the
     batch's shapes): runs with equal programs share one compile."""
     cosine = config.steps if config.lr_schedule == "cosine" else None
-    return (config.depth, config.pose, config.loss, config.lr, config.b1, config.b2, config.lr_schedule, cosine,
+    return (config.depth, config.pose, config.loss, config.lr, config.b1, config.b2, config.eps, config.lr_schedule, cosine,
             config.batch_size, config.height, config.width, config.runtime.conv_impl, config.runtime.ss_impl)
 
 
