@@ -6,9 +6,11 @@ from pathlib import Path
 
 # A persistent compilation cache shared by the tests and the processes they start (the
 # CLI tests inherit the environment): the same tiny training step is compiled once per
-# suite instead of once per test. Set before JAX initialises; an explicit setting wins.
+# suite instead of once per test, and every small program too (an eager operation
+# compiles for each new shape; written in milliseconds, they are found by the other worker,
+# the CLI processes and the next run). Set before JAX initialises; an explicit setting wins.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".pytest_cache" / "jax"))
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 # XLA:CPU's code generation at optimisation level 1, not its default: the suite's programs
 # compile for seconds to tens of seconds and run for milliseconds, and level 1 compiles
