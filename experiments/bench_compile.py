@@ -1,16 +1,19 @@
-"""The training step's compile time against its run time, per XLA:CPU optimisation level.
+"""The training step's compile time against its run time, per set of XLA:CPU flags.
 
     python experiments/bench_compile.py --rounds 2
-    python experiments/bench_compile.py --levels default 1 --set depth.width=0.25 --json runs/bench_compile.json
+    python experiments/bench_compile.py --variants default 0-legacy --set depth.width=0.25 --json runs/bench_compile.json
+    python experiments/bench_compile.py --variants default "--xla_cpu_enable_fast_math=true"
 
-XLA reads its flags once, when the backend starts, so each level (``default``: no flag, or
-``--xla_backend_optimization_level=N``, put before the caller's ``XLA_FLAGS``) runs in a
-fresh process; the levels take turns for ``--rounds`` rounds (this machine drifts;
-alternation spreads the drift over all of them). A process builds the config's model,
-traces, lowers and compiles its training step with the persistent compilation cache off,
-then times ``--steps`` steps. Prints per level the medians over rounds: trace, lower and
-compile seconds, milliseconds per step, and the first step's loss. The default config is
-the tests' tiny one (``tests/train/tiny.py``: 48 x 160, batch 2, networks at width 0.125).
+A variant is a preset (``VARIANTS``: ``default`` is XLA's own settings, ``1`` and ``0`` its
+optimisation levels, ``-legacy`` with the elemental IR emitters instead of the fusion
+emitters) or a string of XLA flags; it goes before the caller's ``XLA_FLAGS``. XLA reads
+its flags once, when the backend starts, so each variant runs in a fresh process; the
+variants take turns for ``--rounds`` rounds (this machine drifts; alternation spreads the
+drift over all of them). A process builds the config's model, traces, lowers and compiles
+its training step with the persistent compilation cache off, then times ``--steps`` steps.
+Prints per variant the medians over rounds: trace, lower and compile seconds, milliseconds
+per step, and the first step's loss. The default config is the tests' tiny one
+(``tests/train/tiny.py``: 48 x 160, batch 2, networks at width 0.125).
 """
 
 from __future__ import annotations
@@ -60,48 +63,65 @@ def measure(config_name: str, sets: list[str], steps: int) -> dict:
             "step_ms": 1e3 * (time.perf_counter() - t) / steps, "loss": loss}
 
 
-def level_flags(level: str) -> str:
-    return " ".join(filter(None, ["" if level == "default" else f"--xla_backend_optimization_level={level}",
-                                  os.environ.get("XLA_FLAGS", "")]))
+#: Named flag sets. ``xla_cpu_use_fusion_emitters=false`` has XLA:CPU emit its fused loops
+#: with the elemental IR emitter instead of the MLIR fusion emitters.
+VARIANTS = {
+    "default": "",
+    "1": "--xla_backend_optimization_level=1",
+    "0": "--xla_backend_optimization_level=0",
+    "1-legacy": "--xla_backend_optimization_level=1 --xla_cpu_use_fusion_emitters=false",
+    "0-legacy": "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false",
+}
+
+
+def variant_flags(variant: str) -> str:
+    """``XLA_FLAGS`` for a variant: its flags, then the caller's."""
+    return " ".join(filter(None, [VARIANTS.get(variant, variant), os.environ.get("XLA_FLAGS", "")]))
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--levels", nargs="+", default=["default", "1", "0"], choices=["default", "0", "1", "2", "3"])
+    p.add_argument("--variants", nargs="+", default=["default", "1", "0-legacy"], metavar="VARIANT",
+                   help=f"presets ({', '.join(VARIANTS)}) or strings of XLA flags (default: default 1 0-legacy)")
     p.add_argument("--config", default="synthetic_small", help="a config name or file (default: synthetic_small)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="config overrides after the tiny ones (repeatable)")
     p.add_argument("--steps", type=int, default=5, help="timed steps per process (default: 5)")
-    p.add_argument("--rounds", type=int, default=2, help="alternated rounds over the levels (default: 2)")
+    p.add_argument("--rounds", type=int, default=2, help="alternated rounds over the variants (default: 2)")
     p.add_argument("--json", help="write every measurement and the medians here")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.steps < 1 or args.rounds < 1:
         p.error(f"--steps and --rounds: expected at least 1, got {args.steps} and {args.rounds}")
+    bad = [v for v in args.variants if v not in VARIANTS and not v.startswith("--")]
+    if bad:
+        p.error(f"--variants {' '.join(bad)}: expected a preset ({', '.join(VARIANTS)}) or XLA flags starting with --")
     sets = [*TINY, *args.set]
     if args.child:
         print(json.dumps(measure(args.config, sets, args.steps)))
         return
-    runs: dict[str, list[dict]] = {level: [] for level in args.levels}
+    runs: dict[str, list[dict]] = {variant: [] for variant in args.variants}
     for r in range(args.rounds):
-        for level in args.levels:
+        for variant in args.variants:
             cmd = [sys.executable, __file__, "--child", "--config", args.config, "--steps", str(args.steps),
                    *[a for s in args.set for a in ("--set", s)]]
-            env = dict(os.environ, XLA_FLAGS=level_flags(level), JAX_ENABLE_X64="0")
+            env = dict(os.environ, XLA_FLAGS=variant_flags(variant), JAX_ENABLE_X64="0")
             done = subprocess.run(cmd, env=env, capture_output=True, text=True)
             if done.returncode != 0:
-                raise SystemExit(f"bench_compile: level {level} failed:\n{done.stderr[-3000:]}")
-            runs[level].append(json.loads(done.stdout.strip().splitlines()[-1]))
-            print(f"round {r + 1}/{args.rounds} level {level}: "
-                  + ", ".join(f"{k} {v:.4g}" for k, v in runs[level][-1].items()), flush=True)
-    medians = {level: {k: float(np.median([m[k] for m in ms])) for k in ms[0]} for level, ms in runs.items()}
-    print(f"\n{'level':>8} {'trace s':>8} {'lower s':>8} {'compile s':>10} {'step ms':>8} {'loss':>10}")
-    for level, m in medians.items():
-        print(f"{level:>8} {m['trace_s']:8.1f} {m['lower_s']:8.1f} {m['compile_s']:10.1f} {m['step_ms']:8.0f} "
-              f"{m['loss']:10.6f}")
+                raise SystemExit(f"bench_compile: variant {variant!r} failed:\n{done.stderr[-3000:]}")
+            runs[variant].append(json.loads(done.stdout.strip().splitlines()[-1]))
+            print(f"round {r + 1}/{args.rounds} {variant}: "
+                  + ", ".join(f"{k} {v:.4g}" for k, v in runs[variant][-1].items()), flush=True)
+    medians = {variant: {k: float(np.median([m[k] for m in ms])) for k in ms[0]} for variant, ms in runs.items()}
+    width = max(8, *map(len, medians))
+    print(f"\n{'variant':>{width}} {'trace s':>8} {'lower s':>8} {'compile s':>10} {'step ms':>8} {'loss':>10}")
+    for variant, m in medians.items():
+        print(f"{variant:>{width}} {m['trace_s']:8.1f} {m['lower_s']:8.1f} {m['compile_s']:10.1f} "
+              f"{m['step_ms']:8.0f} {m['loss']:10.6f}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"sets": sets, "runs": runs, "medians": medians}, indent=1))
+        Path(args.json).write_text(json.dumps({"sets": sets, "flags": {v: variant_flags(v) for v in runs},
+                                               "runs": runs, "medians": medians}, indent=1))
 
 
 if __name__ == "__main__":

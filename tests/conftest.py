@@ -1,23 +1,46 @@
-"""Test-wide settings: the compilation cache, float64 where a module asks for it, Hypothesis profiles."""
+"""Test-wide settings (the compilation cache, XLA flags, float64 where a module asks for it, Hypothesis profiles) and shared fixtures."""
 
 import fcntl
 import os
+import subprocess
+import sys
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
 
 # A persistent compilation cache shared by the tests and the processes they start (the
 # CLI tests inherit the environment): the same tiny training step is compiled once per
 # suite instead of once per test, and every small program too (an eager operation
 # compiles for each new shape; written in milliseconds, they are found by the other worker,
 # the CLI processes and the next run). Set before JAX initialises; an explicit setting wins.
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".pytest_cache" / "jax"))
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".pytest_cache" / "jax"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-# XLA:CPU's code generation at optimisation level 1, not its default: the suite's programs
-# compile for seconds to tens of seconds and run for milliseconds, and level 1 compiles
-# them about a quarter faster for about a tenth more run time (docs/measurements.md, "The
-# test suite's time"); results agree to float rounding. Inherited by the processes the
-# tests start; a level in the caller's own XLA_FLAGS comes later and wins.
-os.environ["XLA_FLAGS"] = " ".join(["--xla_backend_optimization_level=1", os.environ.get("XLA_FLAGS", "")]).strip()
+# XLA:CPU at optimisation level 0 with its elemental IR emitters instead of the MLIR
+# fusion emitters, not XLA's defaults: the suite's programs compile for seconds and run for
+# milliseconds, and these settings compile the tiny training step about 4x faster for about
+# 2.5x its run time (docs/measurements.md, "The test suite's time"); results agree to float
+# rounding. Users' runs keep XLA's defaults. Inherited by the processes the tests start; a
+# flag in the caller's own XLA_FLAGS comes later and wins. XLA aborts a process on a flag
+# it does not know, so the first pytest process checks that this jaxlib knows them (level 1
+# alone if not) and records what it chose in SDJAX_TEST_XLA_FLAGS for the workers; set that
+# variable yourself (even empty) to run the tests with XLA_FLAGS as given.
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+
+
+def _flags_this_jaxlib_knows(flags: str) -> str:
+    probe = subprocess.run([sys.executable, "-c", "import jax; jax.devices('cpu')"], capture_output=True, text=True,
+                           env=dict(os.environ, XLA_FLAGS=flags))
+    if probe.returncode == 0:
+        return flags
+    print(f"tests/conftest.py: this jaxlib refused XLA_FLAGS={flags!r} ({probe.stderr.strip()[-300:]}); the tests "
+          "compile at optimisation level 1 alone", file=sys.stderr)
+    return "--xla_backend_optimization_level=1"
+
+
+if "SDJAX_TEST_XLA_FLAGS" not in os.environ:
+    os.environ["SDJAX_TEST_XLA_FLAGS"] = _flags_this_jaxlib_knows(TEST_XLA_FLAGS)
+    os.environ["XLA_FLAGS"] = " ".join([os.environ["SDJAX_TEST_XLA_FLAGS"], os.environ.get("XLA_FLAGS", "")]).strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -46,23 +69,31 @@ def _x64_where_marked(request):
         yield
 
 
+#: XLA flags for the 300-step learned run, after the tests' own: level 1 (with the test
+#: flags' emitters) compiles the tiny step in about 11 s against 4 s at level 0, but runs a
+#: step in about 0.13 s against 0.3 s, so over 300 steps it is the faster of the two.
+LONG_RUN_XLA_FLAGS = "--xla_backend_optimization_level=1"
+
+
 @pytest.fixture(scope="session")
 def trained_tiny(tmp_path_factory, request):
     """A workdir of ``tests.train.tiny.LEARNED`` trained to its end: 300 steps, shared by the
     tests that need a model that learned (``tests/train/test_learning.py`` checks that it
     did; ``tests/jobs/test_commands.py`` runs predict and eval on it). Trained once per
-    run: under pytest-xdist the workers share it through this run's temporary root (the
-    first to ask trains it, under a lock)."""
-    from sdjax.train import train
-    from tests.train.tiny import LEARNED
-
+    run, in a process of its own with ``LONG_RUN_XLA_FLAGS``: under pytest-xdist the workers
+    share it through this run's temporary root (the first to ask trains it, under a lock)."""
     worker = getattr(request.config, "workerinput", None)
     root = tmp_path_factory.getbasetemp() if worker is None else tmp_path_factory.getbasetemp().parent
     workdir = root / "trained_tiny"
     with open(root / "trained_tiny.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (workdir / "trained").exists():
-            train(LEARNED, workdir, show_progress=False)
+            code = ("import sys; from sdjax.train import train; from tests.train.tiny import LEARNED; "
+                    "train(LEARNED, sys.argv[1], show_progress=False)")
+            env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} {LONG_RUN_XLA_FLAGS}".strip())
+            done = subprocess.run([sys.executable, "-c", code, str(workdir)], cwd=ROOT, env=env, capture_output=True,
+                                  text=True, timeout=1800)
+            assert done.returncode == 0, f"the learned run failed:\n{done.stderr[-3000:]}"
             (workdir / "trained").touch()
     return workdir
 

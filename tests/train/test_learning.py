@@ -16,10 +16,14 @@ from tests.train.tiny import TINY, program
 
 
 def _abs_rel(model, params, frames):
-    """Eigen abs-rel with per-image median scaling on held-out frames (sky excluded)."""
-    images = np.stack([f["rgb"] for f in frames])
-    semantics = np.stack([f["semantics"] for f in frames])
-    pred = predict_depths(model, params, images, semantics, batch_size=len(images))
+    """Eigen abs-rel with per-image median scaling on held-out frames (sky excluded); with
+    ``model`` None, of a constant depth (the trivial baseline)."""
+    if model is None:
+        pred = [np.ones_like(f["depth"]) for f in frames]
+    else:
+        images = np.stack([f["rgb"] for f in frames])
+        semantics = np.stack([f["semantics"] for f in frames])
+        pred = predict_depths(model, params, images, semantics, batch_size=len(images))
     scores = []
     for p, f in zip(pred, frames):
         m = (f["depth"] > 1e-3) & (f["depth"] < 80)
@@ -38,9 +42,11 @@ def test_training_lowers_the_loss_and_the_held_out_depth_error(trained_tiny):
     held_out = [val.frame(i) for i in range(val.length)]
     model, state = create(CONFIG)
     untrained = _abs_rel(model, state.params, held_out)
+    constant = _abs_rel(None, None, held_out)
     trained_model, params, _, _ = load_trained(trained_tiny)
     trained = _abs_rel(trained_model, params, held_out)
-    assert trained < untrained - 0.005, (untrained, trained)
+    print(f"held-out abs_rel: untrained {untrained:.4f}, constant depth {constant:.4f}, trained {trained:.4f}")
+    assert trained < 0.8 * min(untrained, constant), (untrained, constant, trained)
 
 
 def test_the_learned_run_compiles_the_tiny_program():
