@@ -357,7 +357,7 @@ def _add_synth(sub) -> None:
     p.add_argument("--seed", type=int, default=d["seed"],
                    help="seed of the first drive; drive k uses seed + k (default: %(default)s)")
     p.add_argument("--trajectory", default=d["trajectory"],
-                   help="'procedural' or 'kitti:04|09|10' (default: %(default)s)")
+                   help="'procedural' or 'kitti:NN', NN a KITTI odometry sequence 00..10 (default: %(default)s)")
     p.add_argument("--semantic-noise", type=_nonneg_float, default=d["semantic_noise"],
                    help="strength of segmentation-like label noise, 0 = exact labels (default: %(default)s)")
     p.add_argument("--no-lidar", action="store_true", help="skip the velodyne_points scans")

@@ -45,6 +45,10 @@ class DataConfig:
     train_drives: int = 4
     frames_per_drive: int = 24
     semantic_noise: float = 0.5
+    # Synthetic world: how its drives move. "procedural": the world's own gentle curves at
+    # about 1 m/frame; "kitti": each drive follows a segment of a real KITTI odometry
+    # trajectory (training drives 00-08, held-out drives 09 and 10), stops and turns included.
+    motion: str = "procedural"
     # KITTI: the dataset folder, its layout ("raw": <date>/<drive>_sync/...; "odometry":
     # sequences/NN/...), and the split: a name in the package (eigen_zhou, odom, ...), a
     # split folder or a split file; its train_files.txt is used.
@@ -72,6 +76,8 @@ class DataConfig:
     def __post_init__(self):
         if self.source not in ("synthetic", "kitti"):
             raise ValueError(f"config data.source: expected 'synthetic' or 'kitti', got {self.source!r}")
+        if self.motion not in ("procedural", "kitti"):
+            raise ValueError(f"config data.motion: expected 'procedural' or 'kitti', got {self.motion!r}")
         for name in ("train_drives", "frames_per_drive"):
             if getattr(self, name) < (3 if name == "frames_per_drive" else 1):
                 raise ValueError(f"config data.{name}: too small, got {getattr(self, name)}")

@@ -74,10 +74,11 @@ class SyntheticSource(_Source):
     """Pre-renders the training drives of the synthetic world and serves batches."""
 
     def __init__(self, *, seed: int, drives: int, frames: int, height: int, width: int, semantic_noise: float,
-                 split: str = "train", flip: bool = True, jitter: bool = True, show_progress: bool = False):
+                 split: str = "train", motion: str = "procedural", flip: bool = True, jitter: bool = True,
+                 show_progress: bool = False):
         self.seed, self.flip, self.jitter, self.workers = seed, flip, jitter, 1
         spec = SplitSpec(drives=drives, length=frames, height=height, width=width)
-        self.drives = make_split(split, spec, semantic_noise=semantic_noise)
+        self.drives = make_split(split, spec, motion=motion, semantic_noise=semantic_noise)
         frames_all = [[d.frame(i) for i in tqdm(range(d.length), desc=f"render {split} drive {k + 1}/{drives}",
                                                  leave=False, disable=not show_progress)]
                       for k, d in enumerate(self.drives)]
@@ -240,5 +241,5 @@ def make_source(config, *, show_progress: bool = False):
                            semantic_pattern=d.semantic_pattern or None, exclude_static=d.exclude_static,
                            flip=d.flip, jitter=d.color_jitter, workers=config.runtime.workers, on_error=d.on_error)
     return SyntheticSource(seed=config.seed, drives=d.train_drives, frames=d.frames_per_drive, height=config.height,
-                           width=config.width, semantic_noise=d.semantic_noise, flip=d.flip, jitter=d.color_jitter,
-                           show_progress=show_progress)
+                           width=config.width, semantic_noise=d.semantic_noise, motion=d.motion, flip=d.flip,
+                           jitter=d.color_jitter, show_progress=show_progress)

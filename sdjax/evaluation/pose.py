@@ -189,6 +189,37 @@ def mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
     return np.repeat(T[None], len(rel), axis=0)
 
 
+#: Below this many metres per frame a frame counts as stopped (KITTI drives at ~1 m/frame).
+STOPPED_M_PER_FRAME = 0.1
+
+
+def motion_statistics(trajectories) -> dict:
+    """How trajectories move, frame to frame: one ``T_w_c [N, 4, 4]`` (N >= 2) or a list of
+    them, their frame pairs pooled. The speed (metres per frame) mean and std, the share of
+    frames below ``STOPPED_M_PER_FRAME``, and the 50th, 90th and 99th percentiles of the yaw
+    rate (degrees per frame, unsigned: the rotation about the camera's vertical axis, y
+    down)."""
+    if isinstance(trajectories, np.ndarray) and trajectories.ndim == 3:
+        trajectories = [trajectories]
+    rels = []
+    for k, T in enumerate(trajectories):
+        T = np.asarray(T, np.float64)
+        if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 2:
+            raise ValueError(f"motion_statistics: trajectory {k}: expected poses [N >= 2, 4, 4], got shape {T.shape}")
+        if not np.isfinite(T).all():
+            raise ValueError(f"motion_statistics: trajectory {k}: the poses are not all finite")
+        rels.append(relative_poses(T))
+    if not rels:
+        raise ValueError("motion_statistics: no trajectories")
+    rel = np.concatenate(rels)
+    speed = np.linalg.norm(rel[:, :3, 3], axis=1)
+    yaw = np.degrees(np.abs(np.arctan2(rel[:, 0, 2], rel[:, 2, 2])))
+    p50, p90, p99 = np.percentile(yaw, [50, 90, 99])
+    return {"pairs": len(rel), "speed_mean": float(speed.mean()), "speed_std": float(speed.std()),
+            "stopped_share": float((speed < STOPPED_M_PER_FRAME).mean()), "yaw_rate_p50": float(p50),
+            "yaw_rate_p90": float(p90), "yaw_rate_p99": float(p99)}
+
+
 def format_table(results: dict[str, dict]) -> str:
     """A markdown table like the paper's Table 2 (plus the trajectory errors)."""
     lines = ["| sequence | ATE 5-frame (m) | ATE 3-frame (m) | trajectory ATE (m) | t_err (%) | r_err (deg/100 m) "

@@ -61,7 +61,7 @@ class LazyFrames:
 def synthetic_drives(config, *, drives: int, frames: int) -> list[SyntheticDrive]:
     """The held-out test drives of the synthetic world at ``config``'s resolution and noise."""
     return make_split("test", SplitSpec(drives, frames, config.height, config.width),
-                      semantic_noise=config.data.semantic_noise)
+                      motion=config.data.motion, semantic_noise=config.data.semantic_noise)
 
 
 @dataclasses.dataclass(eq=False)

@@ -139,3 +139,30 @@ def test_evaluate_pose_refuses_what_it_cannot_score():
     still = np.repeat(np.eye(4)[None], 8, axis=0)
     with pytest.raises(ValueError, match="the ground truth does not move"):
         evaluate_pose(still, relative_poses(GT09[:8]))  # scored, it would be a perfect 0
+
+
+def test_motion_statistics_of_a_known_drive():
+    from sdjax.evaluation import motion_statistics
+
+    # 1 m/frame for 8 frames turning 2 degrees a frame, then 2 stopped frames.
+    yaw = np.radians(2.0)
+    steps = [np.eye(4) for _ in range(10)]
+    for k in range(8):
+        steps[k] = np.eye(4)
+        steps[k][[0, 0, 2, 2], [0, 2, 0, 2]] = np.cos(yaw), np.sin(yaw), -np.sin(yaw), np.cos(yaw)
+        steps[k][2, 3] = 1.0
+    T = [np.eye(4)]
+    for step in steps:
+        T.append(T[-1] @ step)
+    stats = motion_statistics(np.stack(T))
+    assert stats["pairs"] == 10
+    np.testing.assert_allclose(stats["speed_mean"], 0.8)
+    np.testing.assert_allclose(stats["speed_std"], 0.4)
+    np.testing.assert_allclose(stats["stopped_share"], 0.2)
+    np.testing.assert_allclose([stats["yaw_rate_p50"], stats["yaw_rate_p99"]], [2.0, 2.0], atol=1e-9)
+    pooled = motion_statistics([np.stack(T), np.stack(T[:3])])
+    assert pooled["pairs"] == 12 and pooled["stopped_share"] == pytest.approx(2 / 12)
+    with pytest.raises(ValueError, match="trajectory 1: expected poses"):
+        motion_statistics([np.stack(T), np.eye(4)[None]])
+    with pytest.raises(ValueError, match="not all finite"):
+        motion_statistics(np.full((3, 4, 4), np.nan))

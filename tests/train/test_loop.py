@@ -162,6 +162,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
     ("width=100000", "at most 4096 a side"),
     ("depth.width=nan", "DepthNetConfig.width: must be positive and finite"),
     ("data.semantic_noise=nan", "data.semantic_noise: must be a finite number"),
+    ("data.motion=lidar", "config data.motion: expected 'procedural' or 'kitti', got 'lidar'"),
 ])
 def test_bad_config_values_are_named_before_anything_compiles(assignment, match):
     with pytest.raises(ValueError, match=match):

@@ -9,12 +9,17 @@ import numpy as np
 from sdjax import geometry as G
 from sdjax.data.synthetic.noise import noisy_semantics
 from sdjax.data.synthetic.renderer import kitti_intrinsics, render_frame
-from sdjax.data.synthetic.world import WorldConfig, make_world
+from sdjax.data.synthetic.world import WorldConfig, _read_kitti_poses, make_world
 
 #: Seed offsets of the splits: drive ``i`` of a split has seed ``SPLIT_SEEDS[split] + i``,
 #: so train, val and test never share a world.
 SPLIT_SEEDS = {"train": 100_000, "val": 200_000, "test": 300_000}
 _MAX_DRIVES_PER_SPLIT = 100_000
+#: The KITTI odometry sequences whose motion a split's drives follow with ``motion="kitti"``:
+#: training drives segments of 00-08, held-out ones segments of 09 and 10 (the paper's
+#: odometry split: Zhou et al.'s train and test sequences).
+KITTI_MOTION = {"train": tuple(f"{i:02d}" for i in range(9)), "val": ("09", "10"), "test": ("09", "10")}
+MOTIONS = ("procedural", "kitti")
 
 
 class SyntheticDrive:
@@ -95,11 +100,40 @@ class SplitSpec:
     width: int
 
 
-def make_split(split: str, spec: SplitSpec, **kwargs) -> list[SyntheticDrive]:
-    """The drives of ``split`` ("train", "val" or "test"), seeds disjoint across splits."""
+def kitti_segment(split: str, seed: int, length: int) -> dict:
+    """Where a drive of ``split`` with ``motion="kitti"`` follows KITTI:
+    ``{"trajectory": "kitti:NN", "kitti_start": i}``, frames ``i .. i + length - 1`` of a
+    sequence of ``KITTI_MOTION[split]``, drawn from ``seed`` uniformly over every segment
+    of that length in those sequences (a long sequence gives more drives than a short one;
+    stops, turns and accelerations come as often as KITTI has them)."""
+    names = KITTI_MOTION[split]
+    sizes = np.array([len(_read_kitti_poses(n)) for n in names])
+    if length > sizes.min():
+        raise ValueError(f"make_split: {length} frames per drive is longer than KITTI sequence "
+                         f"{names[int(np.argmin(sizes))]} ({sizes.min()} frames)")
+    starts = sizes - length + 1
+    k = int(np.random.default_rng([seed, 4_541]).integers(starts.sum()))
+    i = int(np.searchsorted(np.cumsum(starts), k, side="right"))
+    return {"trajectory": f"kitti:{names[i]}", "kitti_start": k - int(starts[:i].sum())}
+
+
+def make_split(split: str, spec: SplitSpec, *, motion: str = "procedural", **kwargs) -> list[SyntheticDrive]:
+    """The drives of ``split`` ("train", "val" or "test"), seeds disjoint across splits.
+
+    ``motion``: "procedural" (the world's own smooth curves at about 1 m/frame) or "kitti"
+    (each drive follows a segment of a real KITTI odometry trajectory: ``kitti_segment``).
+    """
     if split not in SPLIT_SEEDS:
         raise ValueError(f"make_split: argument `split` must be one of {sorted(SPLIT_SEEDS)}, got {split!r}")
     if not 0 < spec.drives <= _MAX_DRIVES_PER_SPLIT:
         raise ValueError(f"make_split: SplitSpec.drives must be in 1..{_MAX_DRIVES_PER_SPLIT}, got {spec.drives}")
-    return [SyntheticDrive(SPLIT_SEEDS[split] + i, spec.length, spec.height, spec.width, **kwargs)
-            for i in range(spec.drives)]
+    if motion not in MOTIONS:
+        raise ValueError(f"make_split: argument `motion` must be one of {list(MOTIONS)}, got {motion!r}")
+    if motion == "kitti" and {"trajectory", "kitti_start"} & kwargs.keys():
+        raise ValueError("make_split: motion 'kitti' chooses each drive's trajectory; drop `trajectory` and `kitti_start`")
+    drives = []
+    for i in range(spec.drives):
+        seed = SPLIT_SEEDS[split] + i
+        world = kitti_segment(split, seed, spec.length) if motion == "kitti" else {}
+        drives.append(SyntheticDrive(seed, spec.length, spec.height, spec.width, **world, **kwargs))
+    return drives

@@ -14,6 +14,7 @@ the road spans ``l in [-5.25, 1.75]``, the lane divider is at ``l = -1.75``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from importlib import resources
 
 import numpy as np
@@ -39,7 +40,7 @@ class WorldConfig:
     # Frames in the drive.
     length: int = 40
     # Trajectory: "procedural" (smooth random curve) or "kitti:NN" (a real KITTI odometry
-    # ground-truth sequence from package data: 04, 09 or 10), flattened to the ground.
+    # ground-truth sequence from package data: 00 to 10), flattened to the ground.
     trajectory: str = "procedural"
     # First frame of a KITTI sequence to use.
     kitti_start: int = 0
@@ -99,12 +100,25 @@ class World:
     ground_y: float
 
 
-def load_kitti_poses(name: str) -> np.ndarray:
-    """``[N, 4, 4]`` camera-to-world poses of a KITTI odometry sequence in package data."""
+#: The KITTI odometry sequences with ground-truth poses, all in package data.
+KITTI_SEQUENCES = tuple(f"{i:02d}" for i in range(11))
+
+
+@functools.lru_cache(maxsize=None)
+def _read_kitti_poses(name: str) -> np.ndarray:
     path = resources.files("sdjax.data.trajectories").joinpath(f"{name}.txt")
-    if not path.is_file():
-        raise ValueError(f"trajectory 'kitti:{name}': no such sequence in package data (have 04, 09, 10)")
-    return read_poses(path)
+    if name not in KITTI_SEQUENCES or not path.is_file():
+        raise ValueError(f"trajectory 'kitti:{name}': no such sequence in package data "
+                         f"(have {KITTI_SEQUENCES[0]} to {KITTI_SEQUENCES[-1]})")
+    poses = read_poses(path)
+    poses.flags.writeable = False
+    return poses
+
+
+def load_kitti_poses(name: str) -> np.ndarray:
+    """``[N, 4, 4]`` camera-to-world poses of a KITTI odometry sequence in package data
+    (read once per process)."""
+    return _read_kitti_poses(name).copy()
 
 
 def _yaw_matrix(psi):
@@ -133,7 +147,7 @@ def _camera_path(cfg: WorldConfig, rng):
             T[f, 2, 3] = np.interp(sf, grid, xz[:, 1])
         return T, xz, grid
     name = cfg.trajectory.split(":", 1)[1]
-    poses = load_kitti_poses(name)
+    poses = _read_kitti_poses(name)
     if cfg.kitti_start + cfg.length > len(poses):
         raise ValueError(
             f"WorldConfig: kitti:{name} has {len(poses)} frames, cannot take {cfg.length} from {cfg.kitti_start}"

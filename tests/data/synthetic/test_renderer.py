@@ -137,3 +137,37 @@ def test_bad_trajectory_and_indices():
         d[2]
     with pytest.raises(ValueError, match="at least 8 x 8"):
         SyntheticDrive(1, 4, 4, 48)
+
+
+def _horizontal_steps(T):
+    """Per-frame distances and yaw increments of a trajectory's camera on the ground plane."""
+    rel = np.linalg.inv(T[:-1]) @ T[1:]
+    return np.linalg.norm(np.diff(T[:, [0, 2], 3], axis=0), axis=1), np.arctan2(rel[:, 0, 2], rel[:, 2, 2])
+
+
+def test_kitti_motion_follows_a_segment_of_the_splits_sequences():
+    from sdjax.data.synthetic.dataset import KITTI_MOTION, kitti_segment
+    from sdjax.data.synthetic.world import load_kitti_poses
+
+    spec = SplitSpec(drives=12, length=30, height=8, width=8)
+    for split in ("train", "test"):
+        drives = make_split(split, spec, motion="kitti")
+        names = {d.config.trajectory.split(":")[1] for d in drives}
+        assert names <= set(KITTI_MOTION[split]) and len(names) > 1, names
+        for d in drives[:3]:
+            real = load_kitti_poses(d.config.trajectory.split(":")[1])[d.config.kitti_start:][:30]
+            real = np.linalg.inv(real[0]) @ real
+            real[:, 1, 3] = 0.0  # the world is a plane, from the segment's first camera
+            (speed, yaw), (speed_real, yaw_real) = _horizontal_steps(d.world.T_w_c), _horizontal_steps(real)
+            np.testing.assert_allclose(speed, speed_real, atol=1e-3)
+            np.testing.assert_allclose(yaw, yaw_real, atol=1e-3)
+    assert set(KITTI_MOTION["train"]).isdisjoint(KITTI_MOTION["test"])  # the paper's split
+    # Seeded: the same drive follows the same segment; procedural drives are untouched.
+    assert kitti_segment("train", 100_003, 30) == kitti_segment("train", 100_003, 30)
+    assert make_split("train", spec)[0].config.trajectory == "procedural"
+    with pytest.raises(ValueError, match="motion"):
+        make_split("train", spec, motion="lidar")
+    with pytest.raises(ValueError, match="drop `trajectory`"):
+        make_split("train", spec, motion="kitti", trajectory="kitti:09")
+    with pytest.raises(ValueError, match="longer than KITTI sequence 10 \\(1201 frames\\)"):
+        make_split("test", SplitSpec(drives=1, length=1300, height=8, width=8), motion="kitti")
