@@ -20,15 +20,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sdjax import geometry as G
 from sdjax import losses as L
 from sdjax.data.synthetic.dataset import SyntheticDrive
+from sdjax.losses import landscape as LS
+from sdjax.losses.landscape import AXES, SCALES
 
 H, W = 64, 208
-SCALES = (0.05, 0.2, 0.5, 0.8, 1.25, 2.0, 5.0, 20.0)
-AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
-LARGE = {"t": 0.2, "r": 0.01}  # metres per frame (20 % of the speed), radians per frame
-SMALL = {"t": 0.05, "r": 0.003}
 
 
 @functools.lru_cache(maxsize=None)
@@ -45,47 +42,12 @@ def snippets(noise=0.5):
             "K": stack("K").astype(np.float32)}
 
 
-def velocity_error(T_src_tgt, delta):
-    """The same pose error ``exp(delta)`` on both adjacent pairs: ``T_0_1 E`` and
-    ``T_1_2 E`` (what a pose net that misjudges the motion predicts); ``[..., 2, 4, 4]``."""
-    E = G.pose_vec_to_mat(jnp.asarray(delta, jnp.float32))
-    T_0_1, T_1_2 = T_src_tgt[..., 0, :, :], G.se3_inverse(T_src_tgt[..., 1, :, :])
-    return jnp.stack([T_0_1 @ E, G.se3_inverse(T_1_2 @ E)], axis=-3)
-
-
-def candidates(s):
-    """``name -> (depths [4, 3, H, W], T [4, 2, 4, 4])``: the truth and its perturbations."""
-    D, T = jnp.asarray(s["depths"]), jnp.asarray(s["T"])
-    out = {"truth": (D, T)}
-    for k in SCALES:
-        out[f"depth x{k}"] = (D * k, T)
-    out["everything far"] = (jnp.full_like(D, 100.0), T)
-    out["identity warp"] = (D, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), T.shape))
-    for size_name, sizes in (("large", LARGE), ("small", SMALL)):
-        for i, axis in enumerate(AXES):
-            for sign in (-1, 1):
-                delta = np.zeros(6, np.float32)
-                delta[i] = sign * sizes[axis[0]]
-                out[f"{axis} {'+' if sign > 0 else '-'}{size_name}"] = (D, velocity_error(T, delta))
-    return out
-
-
 @functools.lru_cache(maxsize=None)
 def landscape(config=L.ObjectiveConfig(), noise=0.5):
-    """``name -> {term: mean over the four snippets}`` for every candidate."""
+    """``name -> {term: mean over the four snippets}`` for every probe (``sdjax.losses.landscape``)."""
     s = snippets(noise)
-    cands = candidates(s)
-    names = list(cands)
-    D = jnp.stack([cands[n][0] for n in names])
-    T = jnp.stack([cands[n][1] for n in names])
-
-    def one(d, t):
-        f = lambda im, dd, tt, sem, K: L.objective(im, dd, tt, sem, K, key=None, config=config)[1]  # noqa: E731
-        return jax.tree.map(jnp.mean, jax.vmap(f)(s["images"], d, t, s["semantics"], s["K"]))
-
-    values = jax.jit(lambda D, T: jax.lax.map(lambda a: one(*a), (D, T)))(D, T)
-    values = jax.device_get(values)
-    return {n: {k: float(v[i]) for k, v in values.items()} for i, n in enumerate(names)}
+    values = LS.landscape(s["images"], s["depths"], s["T"], s["semantics"], s["K"], config=config)
+    return {n: {k: float(np.mean(v)) for k, v in terms.items()} for n, terms in values.items()}
 
 
 def _above_truth(values, term, names):

@@ -1,0 +1,102 @@
+"""The objective's landscape around the true geometry: every term at the truth and away.
+
+A loss is right only if its minimum is the truth. ``probes`` perturbs a batch's true depth
+and pose the ways a network errs: the depth scaled (the scale is free in monocular
+training, so a term that changes with it prefers a size of the scene), every depth at one
+far or one near plane, the identity warp (no motion), and a velocity error along each of
+the six pose axes, at two sizes. ``landscape`` evaluates every term of ``objective`` at
+each probe. The landscape tests (``tests/losses/test_landscape.py``) and
+``experiments/landscapes.py`` (many drives, each judged on its own) read them.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.typing import ArrayLike
+
+from sdjax import geometry as G
+from sdjax._checks import Contract
+from sdjax.losses.objective import ObjectiveConfig, objective
+
+#: Depth scale factors probed.
+SCALES = (0.05, 0.2, 0.5, 0.8, 1.25, 2.0, 5.0, 20.0)
+#: The pose axes: translation x (right), y (down), z (forward); rotation about each.
+AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+#: Velocity errors a pose net really makes: metres per frame (20 % of KITTI's ~1 m/frame)
+#: and radians per frame.
+LARGE = {"t": 0.2, "r": 0.01}
+SMALL = {"t": 0.05, "r": 0.003}
+#: The uniform planes: the depth network's ceiling (everything far) and a plane nearer than
+#: almost every street surface (the camera is 1.65 m above the road).
+FAR_M, NEAR_M = 100.0, 2.0
+
+
+def velocity_error(T_src_tgt: ArrayLike, delta: ArrayLike) -> jax.Array:
+    """The same pose error ``exp(delta)`` (``[6]``, translation then rotation) on both
+    adjacent pairs of ``T_src_tgt [..., 2, 4, 4]`` (sources t-1 and t+1): ``T_0_1 E`` and
+    ``T_1_2 E``, what a pose net that misjudges the motion predicts; ``[..., 2, 4, 4]``."""
+    E = G.pose_vec_to_mat(jnp.asarray(delta, jnp.float32))
+    T_0_1, T_1_2 = T_src_tgt[..., 0, :, :], G.se3_inverse(T_src_tgt[..., 1, :, :])
+    return jnp.stack([T_0_1 @ E, G.se3_inverse(T_1_2 @ E)], axis=-3)
+
+
+def probes(depths: ArrayLike, T_src_tgt: ArrayLike) -> dict[str, tuple[jax.Array, jax.Array]]:
+    """``name -> (depths, T_src_tgt)``: the truth and its perturbations, each the inputs'
+    shapes (``depths [..., 3, H, W]``, ``T_src_tgt [..., 2, 4, 4]``). Names: ``truth``,
+    ``depth xK`` for K in ``SCALES``, ``everything far`` / ``everything near`` (every
+    depth at ``FAR_M`` / ``NEAR_M``), ``identity warp``, and ``<axis> <+|-><large|small>``
+    for every axis of ``AXES``."""
+    D, T = jnp.asarray(depths), jnp.asarray(T_src_tgt)
+    out = {"truth": (D, T)}
+    for k in SCALES:
+        out[f"depth x{k}"] = (D * k, T)
+    out["everything far"] = (jnp.full_like(D, FAR_M), T)
+    out["everything near"] = (jnp.full_like(D, NEAR_M), T)
+    out["identity warp"] = (D, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), T.shape))
+    for size_name, sizes in (("large", LARGE), ("small", SMALL)):
+        for i, axis in enumerate(AXES):
+            for sign in (-1, 1):
+                delta = np.zeros(6, np.float32)
+                delta[i] = sign * sizes[axis[0]]
+                out[f"{axis} {'+' if sign > 0 else '-'}{size_name}"] = (D, velocity_error(T, delta))
+    return out
+
+
+def landscape(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, semantics: ArrayLike, K: ArrayLike, *,
+              config: ObjectiveConfig = ObjectiveConfig()) -> dict[str, dict[str, np.ndarray]]:
+    """Every term of ``objective`` at every probe of a batch of snippets with their true
+    geometry: ``name -> {term: [N] per snippet}``.
+
+    Args:
+      images: ``[N, 3, H, W, 3]`` snippets (t-1, t, t+1).
+      depths: ``[N, 3, H, W]`` true depths (the sky at the network's ceiling, say).
+      T_src_tgt: ``[N, 2, 4, 4]`` true target-to-source transforms.
+      semantics: ``[N, 3, H, W]`` integer labels.
+      K: ``[N, 3, 3]`` intrinsics.
+      config: the objective's settings (``key=None``: the auto-mask's tie-break off, so the
+        values are deterministic).
+    """
+    c = Contract("landscape")
+    images = c.floating("images", images, "n 3 h w 3")
+    depths = c.floating("depths", depths, "n 3 h w", like=images)
+    T_src_tgt = c.floating("T_src_tgt", T_src_tgt, "n 2 4 4", like=images)
+    semantics = c.integer("semantics", semantics, "n 3 h w")
+    K = c.floating("K", K, "n 3 3", like=images)
+    named = probes(depths, T_src_tgt)
+    names = list(named)
+    D = jnp.stack([named[n][0] for n in names])
+    T = jnp.stack([named[n][1] for n in names])
+
+    def one(d, t):
+        f = lambda im, dd, tt, sem, k: objective(im, dd, tt, sem, k, key=None, config=config)[1]  # noqa: E731
+        return jax.vmap(f)(images, d, t, semantics, K)
+
+    values = jax.device_get(_evaluate(one, D, T))
+    return {n: {k: np.asarray(v[i]) for k, v in values.items()} for i, n in enumerate(names)}
+
+
+def _evaluate(one, D, T):
+    # One compiled program for every probe (lax.map): the probes share its shapes.
+    return jax.jit(lambda D, T: jax.lax.map(lambda a: one(*a), (D, T)))(D, T)
