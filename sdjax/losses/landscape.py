@@ -11,6 +11,8 @@ each probe. The landscape tests (``tests/losses/test_landscape.py``) and
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -89,14 +91,21 @@ def landscape(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, semant
     D = jnp.stack([named[n][0] for n in names])
     T = jnp.stack([named[n][1] for n in names])
 
-    def one(d, t):
-        f = lambda im, dd, tt, sem, k: objective(im, dd, tt, sem, k, key=None, config=config)[1]  # noqa: E731
-        return jax.vmap(f)(images, d, t, semantics, K)
-
-    values = jax.device_get(_evaluate(one, D, T))
+    values = jax.device_get(_evaluator(config)(images, D, T, semantics, K))
     return {n: {k: np.asarray(v[i]) for k, v in values.items()} for i, n in enumerate(names)}
 
 
-def _evaluate(one, D, T):
-    # One compiled program for every probe (lax.map): the probes share its shapes.
-    return jax.jit(lambda D, T: jax.lax.map(lambda a: one(*a), (D, T)))(D, T)
+@functools.lru_cache(maxsize=8)
+def _evaluator(config: ObjectiveConfig):
+    """Every term at every probe, jitted once per config (and shape): one program for all
+    probes (``lax.map``), reused by every batch of the same shape."""
+
+    def run(images, D, T, semantics, K):
+        def one(probe):
+            d, t = probe
+            f = lambda im, dd, tt, sem, k: objective(im, dd, tt, sem, k, key=None, config=config)[1]  # noqa: E731
+            return jax.vmap(f)(images, d, t, semantics, K)
+
+        return jax.lax.map(one, (D, T))
+
+    return jax.jit(run)
