@@ -1,7 +1,9 @@
 """Test-wide settings (the compilation cache, XLA flags, float64 where a module asks for it, Hypothesis profiles) and shared fixtures."""
 
 import fcntl
+import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -75,27 +77,53 @@ def _x64_where_marked(request):
 LONG_RUN_XLA_FLAGS = "--xla_backend_optimization_level=1"
 
 
-@pytest.fixture(scope="session")
-def trained_tiny(tmp_path_factory, request):
-    """A workdir of ``tests.train.tiny.LEARNED`` trained to its end: 300 steps, shared by the
-    tests that need a model that learned (``tests/train/test_learning.py`` checks that it
-    did; ``tests/jobs/test_commands.py`` runs predict and eval on it). Trained once per
-    run, in a process of its own with ``LONG_RUN_XLA_FLAGS``: under pytest-xdist the workers
-    share it through this run's temporary root (the first to ask trains it, under a lock)."""
+def once_per_run(tmp_path_factory, request, name: str, build) -> tuple[Path, object]:
+    """``build(path)`` run once per test run into ``<run's temporary root>/name``; returns
+    the path and what ``build`` returned (JSON, kept beside it). Under pytest-xdist the
+    workers share it: the first to ask builds it under a lock, the others wait and read it.
+    A build that failed half-way is redone from scratch."""
     worker = getattr(request.config, "workerinput", None)
     root = tmp_path_factory.getbasetemp() if worker is None else tmp_path_factory.getbasetemp().parent
-    workdir = root / "trained_tiny"
-    with open(root / "trained_tiny.lock", "w") as lock:
+    path, done = root / name, root / f"{name}.json"
+    with open(root / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (workdir / "trained").exists():
-            code = ("import sys; from sdjax.train import train; from tests.train.tiny import LEARNED; "
-                    "train(LEARNED, sys.argv[1], show_progress=False)")
-            env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} {LONG_RUN_XLA_FLAGS}".strip())
-            done = subprocess.run([sys.executable, "-c", code, str(workdir)], cwd=ROOT, env=env, capture_output=True,
-                                  text=True, timeout=1800)
-            assert done.returncode == 0, f"the learned run failed:\n{done.stderr[-3000:]}"
-            (workdir / "trained").touch()
-    return workdir
+        if not done.exists():
+            shutil.rmtree(path, ignore_errors=True)
+            done.write_text(json.dumps(build(path)))
+    return path, json.loads(done.read_text())
+
+
+@pytest.fixture(scope="session")
+def trained_tiny(tmp_path_factory, request):
+    """A workdir of ``tests.train.tiny.LEARNED`` trained to its end, shared by the tests
+    that need a model that learned (``tests/train/test_learning.py`` checks that it did;
+    ``tests/jobs/test_commands.py`` runs predict and eval on it). Trained once per run
+    (``once_per_run``), in a process of its own with ``LONG_RUN_XLA_FLAGS``."""
+    def build(workdir):
+        code = ("import sys; from sdjax.train import train; from tests.train.tiny import LEARNED; "
+                "train(LEARNED, sys.argv[1], show_progress=False)")
+        env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} {LONG_RUN_XLA_FLAGS}".strip())
+        done = subprocess.run([sys.executable, "-c", code, str(workdir)], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=1800)
+        assert done.returncode == 0, f"the learned run failed:\n{done.stderr[-3000:]}"
+
+    return once_per_run(tmp_path_factory, request, "trained_tiny", build)[0]
+
+
+#: The synthetic export in KITTI's raw and odometry layouts read by the data and the KITTI
+#: recipe tests (``kitti_export``): drives, frames per drive, native image size, first seed.
+KITTI_EXPORT = {"drives": 3, "frames": 7, "height": 64, "width": 208, "seed": 5}
+
+
+@pytest.fixture(scope="session")
+def kitti_export(tmp_path_factory, request):
+    """``(root, summary)`` of ``KITTI_EXPORT`` written by ``sdjax.data.synthetic.export``,
+    once per run (``once_per_run``); read only (``tests/data/conftest.py``'s ``kitti_copy``
+    is a copy a test may damage)."""
+    from sdjax.data.synthetic.export import export
+
+    return once_per_run(tmp_path_factory, request, "kitti_export",
+                        lambda root: export(root, **KITTI_EXPORT, show_progress=False))
 
 
 @pytest.fixture

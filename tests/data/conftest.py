@@ -1,15 +1,16 @@
-"""A small synthetic export in KITTI's raw and odometry layouts, shared by the data tests."""
+"""The data tests' view of the synthetic KITTI export (``kitti_export``, tests/conftest.py):
+its sizes, a copy to damage, and a calibration reader independent of sdjax."""
 
 import shutil
 
 import numpy as np
 import pytest
 
-from sdjax.data.synthetic.export import export
+from tests.conftest import KITTI_EXPORT
 
-#: Native size of the exported images (the pipeline tests resize to other sizes).
-H, W = 64, 208
-DRIVES, FRAMES = 3, 7
+#: Native size of the exported images of ``kitti_export`` (tests/conftest.py; the pipeline
+#: tests resize to other sizes), and its frames per drive.
+H, W, FRAMES = KITTI_EXPORT["height"], KITTI_EXPORT["width"], KITTI_EXPORT["frames"]
 
 
 def read_calib_independently(path) -> dict:
@@ -23,13 +24,6 @@ def read_calib_independently(path) -> dict:
         except ValueError:
             out[key] = values.strip()
     return out
-
-
-@pytest.fixture(scope="session")
-def kitti_export(tmp_path_factory):
-    root = tmp_path_factory.mktemp("kitti")
-    summary = export(root, drives=DRIVES, frames=FRAMES, height=H, width=W, seed=5, show_progress=False)
-    return root, summary
 
 
 @pytest.fixture

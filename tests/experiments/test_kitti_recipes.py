@@ -10,7 +10,6 @@ from sdjax.cli import main
 from sdjax.config import load_config
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
 from sdjax.data.kitti import KittiOdometry, KittiRaw, read_split
-from sdjax.data.synthetic.export import export
 from sdjax.evaluation import evaluate_depth, evaluate_pose
 from sdjax.jobs import load_gt_depths
 from sdjax.models import predict_depths, predict_pair_poses
@@ -22,11 +21,10 @@ SMALL = ["steps=2", "batch_size=2", "lr=1e-3", "height=48", "width=160", "depth.
          "runtime.checkpoint_every=2", "runtime.log_every=1", "runtime.image_every=2"]
 
 
-@pytest.fixture(scope="module")
-def kitti_root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("kitti_recipes")
-    export(root, drives=3, frames=7, height=64, width=208, seed=11, show_progress=False)
-    return root
+@pytest.fixture
+def kitti_root(kitti_export):
+    """The suite's synthetic export in KITTI's layouts (tests/conftest.py), read only."""
+    return kitti_export[0]
 
 
 def resize_labels_like(raw, line, cfg):

@@ -162,13 +162,13 @@ def test_overfitting_the_real_raw_frames_lowers_the_photometric_loss(tmp_path):
     from sdjax.train import train
 
     config = _real_config("kitti_eigen", tmp_path, REAL / "raw", [f"{DRIVE} {f} l" for f in range(2, 11)],
-                          "steps=80", "data.flip=false", "data.color_jitter=false", "seed=0")
+                          "steps=60", "data.flip=false", "data.color_jitter=false", "seed=0")
     assert program(config) == MAP_FREE
     train(config, tmp_path / "run", show_progress=False)
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     first, last = np.mean([r["img"] for r in rows[:5]]), np.mean([r["img"] for r in rows[-5:]])
     print(f"L_img: first 5 steps {first:.4f}, last 5 {last:.4f}, {100 * (1 - last / first):.0f} % lower")
-    assert last < 0.7 * first  # measured: 48 % lower (0.165 -> 0.086) at seed 0
+    assert last < 0.7 * first  # measured: 50 % lower (0.158 -> 0.079) at seed 0; 33 % at 50 steps
 
 
 def test_lidar_overlay_picture(tmp_path):
