@@ -50,6 +50,7 @@ def test_training_lowers_the_loss_and_the_held_out_depth_error(trained_tiny):
 
 
 def test_the_learned_run_compiles_the_tiny_program():
-    """LEARNED differs from TINY in what it trains on and for how long, not in its step."""
+    """LEARNED differs from TINY in what it trains on and for how long, not in its step:
+    the learning test vouches for the step the other training tests run."""
     assert program(CONFIG) == program(TINY)
     assert program(dataclasses.replace(CONFIG, lr=2e-4)) != program(TINY)

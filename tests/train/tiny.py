@@ -3,7 +3,8 @@
 One program for as many tests as can share it: the training tests, the learned run, the
 main job's and the KITTI recipes' shrunk runs and the notebook's fast setting all train
 this network at this size, batch and learning rate (1e-3, synthetic_small's), so the
-suite compiles its step once (the persistent compilation cache, ``tests/conftest.py``)."""
+suite compiles its step once (the persistent compilation cache, ``tests/conftest.py``), and
+once more for the learned run, whose process runs at other XLA flags."""
 
 import dataclasses
 
@@ -16,9 +17,10 @@ TINY = TrainConfig(
     runtime=RuntimeConfig(checkpoint_every=4, keep_checkpoints=5, log_every=1, image_every=100),
 )
 
-#: 300 steps that learn (no augmentation, more frames; the same program as TINY): trained
-#: once per suite by the ``trained_tiny`` fixture (tests/conftest.py) for the learning and
-#: command tests.
+#: 300 steps that learn (no augmentation, more frames; TINY's step, so that the learning
+#: test vouches for the step the other tests run): trained once per suite by the
+#: ``trained_tiny`` fixture (tests/conftest.py, in a process of its own at other XLA
+#: flags, so it compiles its own copy) for the learning and command tests.
 LEARNED = dataclasses.replace(
     TINY, steps=300, runtime=dataclasses.replace(TINY.runtime, checkpoint_every=300, log_every=1),
     data=dataclasses.replace(TINY.data, train_drives=4, frames_per_drive=12, flip=False, color_jitter=False))
