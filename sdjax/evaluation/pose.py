@@ -138,6 +138,24 @@ def translation_angles(gt_rel: np.ndarray, pred_rel: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+def rotation_gain(gt_rel: np.ndarray, pred_rel: np.ndarray) -> float:
+    """How much of the true frame-to-frame rotation the prediction has: the least-squares
+    factor ``g`` in ``w_pred ~ g w_gt`` over the adjacent pairs' rotation vectors
+    (``so3_log``, radians), ``sum(w_pred . w_gt) / sum(|w_gt|^2)``.
+
+    1 is the true rotation, 0 a pose net that predicts none (or none correlated with the
+    truth: it then drives straight through the turns, which the trajectory ATE and r_err
+    show only as a total), 2 twice the rotation. Rotation needs no scale, so the factor
+    is that of the raw prediction. NaN where the truth does not rotate (below 1e-9 rad in
+    all).
+    """
+    gt_rel, pred_rel = np.asarray(gt_rel, np.float64), np.asarray(pred_rel, np.float64)
+    with jax.enable_x64(True):
+        w_gt, w_pred = (np.asarray(jax.vmap(so3_log)(jnp.asarray(T[:, :3, :3], jnp.float64))) for T in (gt_rel, pred_rel))
+    norm = float(np.sum(w_gt * w_gt))
+    return float(np.sum(w_pred * w_gt) / norm) if norm > 1e-18 else float("nan")
+
+
 #: The fewest poses a trajectory is scored on: one snippet of the paper's 5-frame ATE.
 MIN_POSES = 5
 
@@ -148,7 +166,9 @@ def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str 
     Returns ``ate_5_mean/std`` and ``ate_3_mean/std`` (snippets), ``ate_rmse`` (the chained
     trajectory after ``alignment``), ``t_err`` (%) and ``r_err`` (deg/100 m), ``segments``,
     ``t_angle_mean`` / ``t_angle_median`` (degrees between predicted and true pair
-    translations, ``translation_angles``), ``frames`` and the aligned trajectory under ``"trajectory"`` (``[N, 4, 4]``).
+    translations, ``translation_angles``), ``rotation_gain`` (the share of the true rotation
+    the prediction has, ``rotation_gain``), ``frames`` and the aligned trajectory under
+    ``"trajectory"`` (``[N, 4, 4]``).
     """
     gt = np.asarray(gt_T_w_c, np.float64)
     pred_rel = np.asarray(pred_rel, np.float64)
@@ -168,6 +188,7 @@ def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str 
         out[f"ate_{n}_mean"], out[f"ate_{n}_std"] = float(np.mean(ates)), float(np.std(ates))
     angles = translation_angles(gt_rel, pred_rel)
     out["t_angle_mean"], out["t_angle_median"] = float(np.nanmean(angles)), float(np.nanmedian(angles))
+    out["rotation_gain"] = rotation_gain(gt_rel, pred_rel)
     pred = align(gt[0] @ chain(pred_rel), gt, method=alignment)
     out["ate_rmse"] = ate_rmse(pred, gt)
     out["t_err"], out["r_err"], out["segments"] = kitti_errors(gt, pred)
@@ -223,10 +244,10 @@ def motion_statistics(trajectories) -> dict:
 def format_table(results: dict[str, dict]) -> str:
     """A markdown table like the paper's Table 2 (plus the trajectory errors)."""
     lines = ["| sequence | ATE 5-frame (m) | ATE 3-frame (m) | trajectory ATE (m) | t_err (%) | r_err (deg/100 m) "
-             "| translation direction error (deg) |",
-             "|---|---|---|---|---|---|---|"]
+             "| translation direction error (deg) | rotation gain |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, r in results.items():
         lines.append(f"| {name} | {r['ate_5_mean']:.4f} ± {r['ate_5_std']:.4f} | {r['ate_3_mean']:.4f} ± "
                      f"{r['ate_3_std']:.4f} | {r['ate_rmse']:.3f} | {r['t_err']:.2f} | {r['r_err']:.2f} | "
-                     f"{r.get('t_angle_mean', float('nan')):.1f} |")
+                     f"{r.get('t_angle_mean', float('nan')):.1f} | {r.get('rotation_gain', float('nan')):.2f} |")
     return "\n".join(lines)

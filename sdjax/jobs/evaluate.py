@@ -442,7 +442,8 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
             outputs.record(*(f"{name}{suffix}" for suffix in TRAJECTORY_FILES))
         results["sequences"][name] = r
     # The headline numbers (the JSON's top level): the mean over sequences.
-    for key in ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean"):
+    for key in ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean",
+                "rotation_gain"):
         results[key] = float(np.mean([r[key] for r in results["sequences"].values()]))
     save_json(json_path, results, outputs=json_out or None)
     return results

@@ -133,6 +133,29 @@ def test_translation_angles_are_scale_free_and_see_a_sideways_motion():
     assert r["t_angle_mean"] == pytest.approx(90.0)
 
 
+def test_rotation_gain_is_the_share_of_the_true_rotation():
+    from sdjax.evaluation import mean_odometry, rotation_gain
+
+    # Real turns: 40 pairs of sequence 09 around its first sharp bend.
+    gt_rel = relative_poses(GT09[0:41])
+    assert rotation_gain(gt_rel, gt_rel) == pytest.approx(1.0)
+    straight = gt_rel.copy()
+    straight[:, :3, :3] = np.eye(3)  # the right translations, no rotation: drives through the turns
+    assert rotation_gain(gt_rel, straight) == pytest.approx(0.0, abs=1e-12)
+    half = gt_rel.copy()
+    half[:, :3, :3] = [cv2.Rodrigues(cv2.Rodrigues(R)[0] * 0.5)[0] for R in gt_rel[:, :3, :3]]
+    assert rotation_gain(gt_rel, half) == pytest.approx(0.5, rel=1e-6)
+    mirrored = gt_rel.copy()
+    mirrored[:, :3, :3] = np.transpose(gt_rel[:, :3, :3], (0, 2, 1))  # every turn the other way
+    assert rotation_gain(gt_rel, mirrored) == pytest.approx(-1.0)
+    # A circle at a constant rate: Mean Odom. has all of its rotation.
+    circle = chain(np.stack([_yaw(0.01) @ _translation([0.0, 0.0, 1.0])] * 20))
+    assert rotation_gain(relative_poses(circle), mean_odometry(circle)) == pytest.approx(1.0)
+    assert np.isnan(rotation_gain(relative_poses(chain(np.stack([_translation([0.0, 0.0, 1.0])] * 5))), straight[:5]))
+    r = evaluate_pose(GT09[0:41], half)
+    assert r["rotation_gain"] == pytest.approx(0.5, rel=1e-6)
+
+
 def test_evaluate_pose_refuses_what_it_cannot_score():
     with pytest.raises(ValueError, match="4 poses; at least 5"):
         evaluate_pose(GT09[:4], relative_poses(GT09[:4]))
