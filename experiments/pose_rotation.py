@@ -82,22 +82,21 @@ def variants(T_pred: np.ndarray, T_true: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def objective_at_truth(run: TrainedRun, drives, *, every: int) -> dict:
-    """Section 2 on the snippets ``t = 1, 1 + every, ...`` of each drive."""
+    """Section 2 on the snippets ``0, every, 2 every, ...`` of each drive (``drive[j]``)."""
     config = run.config
     objective = jax.jit(lambda im, d, T, s, K: losses.objective(im, d, T, s, K, config=config.loss)[:2])
     changes = {name: [] for name in VARIANTS}
     for drive in drives:
-        frames = [drive.frame(i) for i in range(drive.length)]
-        T_w_c = drive.world.T_w_c.astype(np.float64)
-        K = jnp.asarray(drive.K, jnp.float32)
-        for t in range(1, drive.length - 1, every):
-            batch = {"images": jnp.asarray(np.stack([frames[k]["rgb"] for k in (t - 1, t, t + 1)])[None], jnp.float32),
-                     "semantics": jnp.asarray(np.stack([frames[k]["semantics"] for k in (t - 1, t, t + 1)])[None])}
+        for j in range(0, len(drive), every):  # snippet j: frames j, j + 1 (the target), j + 2
+            snippet = drive[j]
+            batch = {"images": jnp.asarray(snippet["images"][None], jnp.float32),
+                     "semantics": jnp.asarray(snippet["semantics"][None])}
             depths, T = forward(run.model, run.params, batch)
             depths = [d[0] for d in depths]
-            T_true = np.stack([np.linalg.inv(T_w_c[t - 1]) @ T_w_c[t], np.linalg.inv(T_w_c[t + 1]) @ T_w_c[t]])
+            K = jnp.asarray(snippet["K"], jnp.float32)
             scores = {name: objective(batch["images"][0], depths, jnp.asarray(T_v, jnp.float32), batch["semantics"][0], K)
-                      for name, T_v in variants(np.asarray(T[0], np.float64), T_true).items()}
+                      for name, T_v in variants(np.asarray(T[0], np.float64),
+                                                np.asarray(snippet["T_src_tgt"], np.float64)).items()}
             base_total, base_terms = scores["prediction"]
             for name, (total, terms) in scores.items():
                 changes[name].append((float(total - base_total), float(terms["img"] - base_terms["img"])))
