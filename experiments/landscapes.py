@@ -28,7 +28,7 @@ from tqdm import tqdm
 from sdjax.config import override
 from sdjax.data.synthetic.dataset import MOTIONS, SplitSpec, make_split
 from sdjax.losses import ObjectiveConfig
-from sdjax.losses.landscape import landscape
+from sdjax.losses.landscape import landscape, true_geometry
 
 TERMS = ("img", "ss", "3d", "total")
 H, W = 64, 208
@@ -37,11 +37,7 @@ H, W = 64, 208
 def drive_landscape(drive, snippets: int, config: ObjectiveConfig) -> dict[str, dict[str, float]]:
     """``probe -> {term: mean over the drive's snippets}``."""
     picks = np.linspace(0, len(drive) - 1, snippets).round().astype(int)
-    snips = [drive[int(j)] for j in picks]
-    stack = lambda k: np.stack([s[k] for s in snips])  # noqa: E731
-    depth = np.where(stack("sky"), 100.0, np.clip(stack("depth"), 0.1, 100.0)).astype(np.float32)
-    values = landscape(stack("images").astype(np.float32), depth, stack("T_src_tgt").astype(np.float32),
-                       stack("semantics").astype(np.int32), stack("K").astype(np.float32), config=config)
+    values = landscape(**true_geometry([drive[int(j)] for j in picks]), config=config)
     return {n: {t: float(np.mean(v[t])) for t in TERMS} for n, v in values.items()}
 
 

@@ -35,6 +35,18 @@ SMALL = {"t": 0.05, "r": 0.003}
 FAR_M, NEAR_M = 100.0, 2.0
 
 
+def true_geometry(snippets) -> dict[str, np.ndarray]:
+    """``landscape``'s inputs from snippets of the synthetic world (``SyntheticDrive[j]``
+    dicts): ``images``, ``depths`` (the sky at ``FAR_M``, the depth network's ceiling; the
+    rest clipped to 0.1..``FAR_M``), ``T_src_tgt``, ``semantics`` and ``K``, stacked along
+    a first axis, float32 (labels int32)."""
+    stack = lambda k: np.stack([s[k] for s in snippets])  # noqa: E731
+    depths = np.where(stack("sky"), FAR_M, np.clip(stack("depth"), 0.1, FAR_M))
+    return {"images": stack("images").astype(np.float32), "depths": depths.astype(np.float32),
+            "T_src_tgt": stack("T_src_tgt").astype(np.float32), "semantics": stack("semantics").astype(np.int32),
+            "K": stack("K").astype(np.float32)}
+
+
 def velocity_error(T_src_tgt: ArrayLike, delta: ArrayLike) -> jax.Array:
     """The same pose error ``exp(delta)`` (``[6]``, translation then rotation) on both
     adjacent pairs of ``T_src_tgt [..., 2, 4, 4]`` (sources t-1 and t+1): ``T_0_1 E`` and

@@ -34,19 +34,14 @@ def snippets(noise=0.5):
     ceiling), float32."""
     world = dict(semantic_noise=noise, cars_ahead=0, cars_oncoming=0)
     a, b = SyntheticDrive(300_000, 8, H, W, **world), SyntheticDrive(300_001, 8, H, W, **world)
-    snips = [a[1], a[3], a[5], b[2]]
-    stack = lambda k: np.stack([s[k] for s in snips])  # noqa: E731
-    depth = np.where(stack("sky"), 100.0, np.clip(stack("depth"), 0.1, 100.0))
-    return {"images": stack("images").astype(np.float32), "depths": depth.astype(np.float32),
-            "semantics": stack("semantics").astype(np.int32), "T": stack("T_src_tgt").astype(np.float32),
-            "K": stack("K").astype(np.float32)}
+    return LS.true_geometry([a[1], a[3], a[5], b[2]])
 
 
 @functools.lru_cache(maxsize=None)
 def landscape(config=L.ObjectiveConfig(), noise=0.5):
     """``name -> {term: mean over the four snippets}`` for every probe (``sdjax.losses.landscape``)."""
     s = snippets(noise)
-    values = LS.landscape(s["images"], s["depths"], s["T"], s["semantics"], s["K"], config=config)
+    values = LS.landscape(s["images"], s["depths"], s["T_src_tgt"], s["semantics"], s["K"], config=config)
     return {n: {k: float(np.mean(v)) for k, v in terms.items()} for n, terms in values.items()}
 
 
@@ -88,7 +83,7 @@ def test_point_loss_is_lowest_at_the_truth_everywhere():
 
 def test_point_loss_does_not_reward_shrinking_the_scene():
     s = snippets()
-    D, T = jnp.asarray(s["depths"]), jnp.asarray(s["T"])
+    D, T = jnp.asarray(s["depths"]), jnp.asarray(s["T_src_tgt"])
     for error in ("relative", "metric"):
         cfg = L.ObjectiveConfig(terms=("3d",), point_error=error)
         value = jax.jit(lambda k: jnp.mean(jax.vmap(  # noqa: E731
@@ -128,7 +123,7 @@ def test_the_auto_mask_zero_fill_prefers_sideways_motion_at_an_init_like_depth()
     # scores lower; Monodepth2's identity fill prefers the truth.
     s = snippets()
     D = jnp.full_like(jnp.asarray(s["depths"]), 10.0)
-    T_fwd = jnp.asarray(s["T"])
+    T_fwd = jnp.asarray(s["T_src_tgt"])
     t = T_fwd[..., :3, 3]
     side = jnp.stack([t[..., 2], t[..., 1], -t[..., 0]], axis=-1)  # turned 90 degrees about y
     T_side = T_fwd.at[..., :3, 3].set(side)
