@@ -54,15 +54,16 @@ def _load(files: dict[str, Path]) -> dict | None:
         return None
 
 
-def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool) -> dict:
+def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool, sets: tuple[str, ...] = ()) -> dict:
     """One seed's main job: ``{"depth": ..., "pose": ...}``, read from its folder when it
     finished there; otherwise (no results, or a damaged results file) the job runs, which
-    resumes from the folder's latest checkpoint and rewrites the results."""
+    resumes from the folder's latest checkpoint and rewrites the results. ``sets`` are
+    config overrides (``KEY=VALUE``) after the seed's, for a variant of the main job."""
     out = workdir / f"seed{seed}"
     files = {"depth": out / "eval_depth.json", "pose": out / "eval_pose.json"}
     results = _load(files)
     if results is None:
-        sets = [f"seed={seed}"] + ([f"steps={steps}"] if steps else [])
+        sets = [f"seed={seed}", *([f"steps={steps}"] if steps else []), *sets]
         jobs.run_demo(out, load_config("synthetic_small", sets), show_progress=show_progress)
         results = _load(files)
         if results is None:
