@@ -150,13 +150,13 @@ def _layout_block(path: Path, heading: str) -> str:
     return text[start : text.index("```", text.index("```", start) + 3)]
 
 
-def test_readme_layout_and_architecture_doc_name_every_module():
+def test_the_architecture_doc_places_and_lists_every_module():
     root = PACKAGE.parent
-    layout = _layout_block(root / "README.md", "## Layout")
+    layout = _layout_block(root / "docs" / "architecture.md", "## Layout")
     architecture = (root / "docs" / "architecture.md").read_text()
     modules = [p for p in MODULES if p.name != "__init__.py" and p.parent.name != "configs"]
     missing = sorted(str(p.relative_to(root)) for p in modules if p.name not in layout)
-    assert not missing, f"README's Layout does not list {missing}"
+    assert not missing, f"docs/architecture.md's Layout does not list {missing}"
     parts = {_part(_module_name(p)) for p in MODULES} - {"(root)", "__main__", "configs"}
     undocumented = sorted(p for p in parts if f"`{p}`" not in architecture and f"{p}/" not in architecture)
     assert not undocumented, f"docs/architecture.md does not place {undocumented}"

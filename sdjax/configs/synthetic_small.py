@@ -2,7 +2,7 @@
 
     sdjax train --config synthetic_small --workdir runs/synthetic_small
 
-The paper's losses and weights (in sdjax's trainable forms, see the README's "the paper
+The paper's losses and weights (in sdjax's trainable forms, see docs/paper.md, "the paper
 says / sdjax does"), dual encoder, at 64 x 208 with the depth network slimmed to a quarter of
 its widths and the pose network to half; 1200 steps (about 10 minutes on 2 CPU cores) at a learning rate of 1e-3
 instead of the paper's 2e-4, which is meant for 200K steps.

@@ -164,7 +164,7 @@ class KittiSource(_Source):
                 if not path.is_file():
                     return DataError(path, f"semantic map of split line {line.where} not found (pattern "
                                            f"{self.layout.semantic_pattern!r}); precompute the segmentation "
-                                           "(README: 'Semantic maps') or train without semantics")
+                                           "(docs/kitti.md: 'Semantic maps') or train without semantics")
         return None
 
     def _skip(self, where: str, reason: str) -> None:

@@ -29,7 +29,7 @@ def predict_depths(model: Model, params, images: Sequence[Any], semantics: Seque
     """
     if semantics is None and model.depth_config.semantic_encoder:
         raise ValueError("predict_depths: this model has a semantic encoder and needs `semantics`, a map of "
-                         "Cityscapes trainIds per image (README 'Semantic maps')")
+                         "Cityscapes trainIds per image (docs/kitti.md, 'Semantic maps')")
     if len(images) == 0:
         raise ValueError("predict_depths: `images` is empty")
     if batch_size < 1:
