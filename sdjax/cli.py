@@ -25,7 +25,9 @@ from sdjax.errors import ArgumentError
 from sdjax.outputs import claim_file
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs import eval_depth, eval_pose, run_demo, predict_files, run_geometry_demo, run_training, save_json
+from sdjax.jobs import (eval_depth, eval_pose, export_model, run_demo, predict_files, run_geometry_demo, run_training,
+                        save_json)
+from sdjax.jobs.export import PLATFORMS as EXPORT_PLATFORMS
 from sdjax.jobs.evaluate import DATA
 from sdjax.train import Interrupted, NonFiniteError
 from sdjax.train.distributed import ProcessFailed, launch_local
@@ -299,6 +301,15 @@ def _predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    summary = export_model(args.checkpoint, args.out, height=args.height, width=args.width, batch=args.batch,
+                           platforms=args.platforms, force=args.force)
+    shapes = lambda part: ", ".join("x".join(map(str, a["shape"])) for a in summary[part]["inputs"])  # noqa: E731
+    print(f"wrote {args.out}/depth.stablehlo ({shapes('depth')}), {args.out}/pose.stablehlo ({shapes('pose')}) and "
+          f"export.json: step {summary['step']}, for {', '.join(summary['platforms'])}")
+    return 0
+
+
 # --- the parser, one builder per command ----------------------------------------------
 
 def _add_demo(sub) -> None:
@@ -306,7 +317,7 @@ def _add_demo(sub) -> None:
     p = sub.add_parser(
         "demo",
         help="the main job: train on the synthetic world, evaluate on held-out drives, write a report",
-        description="Trains the small config on the built-in synthetic world (about 11 minutes on 2 CPU cores), "
+        description="Trains the small config on the built-in synthetic world (about 10 minutes on 2 CPU cores), "
         "evaluates depth and pose on held-out drives next to trivial baselines, and writes WORKDIR/report.md "
         "with tables and figures. Rerunning resumes from the latest checkpoint.",
     )
@@ -495,6 +506,26 @@ def _add_predict(sub) -> None:
     p.set_defaults(func=_predict)
 
 
+def _add_export(sub) -> None:
+    p = sub.add_parser(
+        "export",
+        help="the depth and pose networks as serialized StableHLO, for other platforms and callers without sdjax",
+        description="Writes OUT/depth.stablehlo and OUT/pose.stablehlo (jax.export's serialized programs, the "
+        "weights included, lowered for --platforms) and OUT/export.json (inputs, outputs, step). Load one with "
+        "jax alone: jax.export.deserialize(open(path, 'rb').read()).call(...).",
+    )
+    p.add_argument("--checkpoint", required=True, help="a training workdir (or its checkpoints/ folder)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--format", choices=["stablehlo"], default="stablehlo", help="what to write (default: %(default)s)")
+    p.add_argument("--height", type=_count, help="input height of the exported programs (default: the run's)")
+    p.add_argument("--width", type=_count, help="input width (default: the run's)")
+    p.add_argument("--batch", type=_count, default=1, help="images (snippets) per call (default: %(default)s)")
+    p.add_argument("--platforms", nargs="+", default=["cpu"], choices=list(EXPORT_PLATFORMS),
+                   help="platforms to lower for, one program for all (default: cpu)")
+    _force(p)
+    p.set_defaults(func=_export)
+
+
 def _add_train(sub) -> None:
     d = _defaults(run_training)
     p = sub.add_parser(
@@ -539,7 +570,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Semantics-driven unsupervised monocular depth and ego-motion, in JAX.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for add in (_add_demo, _add_geometry_demo, _add_synth, _add_kitti, _add_eval, _add_predict, _add_train):
+    for add in (_add_demo, _add_geometry_demo, _add_synth, _add_kitti, _add_eval, _add_predict, _add_export, _add_train):
         add(sub)
     return parser
 

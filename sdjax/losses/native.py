@@ -61,22 +61,27 @@ def available() -> bool:
     return unavailable_reason() is None
 
 
-def resolve(impl: str) -> str:
+def resolve(impl: str, *, platform: str | None = None) -> str:
     """``"auto"`` -> ``"native"`` on a CPU backend with one device where the kernel loads
     (with several the custom call, which has no partitioning rule, would gather a sharded
     batch onto each device), else ``"xla"``. ``"native"`` raises ``NativeUnavailable``
-    saying why where it cannot run."""
+    saying why where it cannot run. ``platform`` is the one the program is lowered for
+    (``"cpu"``, ``"cuda"``, ``"rocm"``, ``"tpu"``; default this process's backend): for
+    another platform than this process's, ``"auto"`` is ``"xla"``, whose program runs on
+    any backend."""
     if impl not in IMPLS:
         raise ValueError(f"ss_impl: expected one of {IMPLS}, got {impl!r}")
+    here = jax.default_backend()
+    target = here if platform is None else platform
     if impl == "native":
-        if jax.default_backend() != "cpu":
-            raise NativeUnavailable(f'ss_impl="native" runs on the CPU backend only, this process\'s is '
-                                    f"{jax.default_backend()!r}")
+        if target != "cpu" or here != "cpu":
+            raise NativeUnavailable(f'ss_impl="native" runs on the CPU backend only, this program\'s is {target!r}'
+                                    + ("" if here == target else f" (this process's: {here!r})"))
         why = unavailable_reason()
         if why is not None:
             raise NativeUnavailable(f'ss_impl="native": {why}')
     if impl == "auto":
-        return "native" if jax.default_backend() == "cpu" and jax.device_count() == 1 and available() else "xla"
+        return "native" if target == here == "cpu" and jax.device_count() == 1 and available() else "xla"
     return impl
 
 

@@ -248,24 +248,29 @@ def conv_transpose(x, w, strides=(2, 2)):
     return _phase_correlate(x, w, rows, cols, (sh * H, sw * W), swap_channels=False)
 
 
-def resolve_impl(impl: str) -> str:
+def resolve_impl(impl: str, *, platform: str | None = None) -> str:
     """``"auto"`` -> on CPU ``"onednn"`` where its extension loads and the process sees one
     device, else ``"fast"`` (XLA:CPU's own transposed convolutions and weight gradients are
     slow, see ``experiments/bench_layers.py``); ``"xla"`` on other backends (cuDNN and the
     TPU compiler run the plain convolutions best). ``"onednn"`` raises
-    ``OneDNNUnavailable`` saying why where it cannot run; others unchanged."""
+    ``OneDNNUnavailable`` saying why where it cannot run; others unchanged. ``platform``
+    is the one the program is lowered for (``"cpu"``, ``"cuda"``, ``"rocm"``, ``"tpu"``;
+    default this process's backend): a CPU program lowered in a process of another
+    backend takes ``"fast"``, since oneDNN's custom calls exist only in a CPU process."""
     if impl not in IMPLS:
         raise ValueError(f"convolution implementation: expected one of {IMPLS}, got {impl!r}")
+    here = jax.default_backend()
+    target = here if platform is None else platform
     if impl == "onednn":
-        if jax.default_backend() != "cpu":
-            raise onednn.OneDNNUnavailable(f'conv_impl="onednn" runs on the CPU backend only, '
-                                           f"this process's is {jax.default_backend()!r}")
+        if target != "cpu" or here != "cpu":
+            raise onednn.OneDNNUnavailable(f'conv_impl="onednn" runs on the CPU backend only, this program\'s is '
+                                           f"{target!r}" + ("" if here == target else f" (this process's: {here!r})"))
         onednn.require()
     if impl == "auto":
-        if jax.default_backend() != "cpu":
+        if target != "cpu":
             return "xla"
         # With several devices the custom call would gather a sharded batch (no partitioning rule).
-        return "onednn" if jax.device_count() == 1 and onednn.available() else "fast"
+        return "onednn" if here == "cpu" and jax.device_count() == 1 and onednn.available() else "fast"
     return impl
 
 
