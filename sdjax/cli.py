@@ -295,9 +295,14 @@ def _write_json(outputs, path, results: dict) -> None:
 
 
 def _predict(args: argparse.Namespace) -> int:
-    written = predict_files(args.checkpoint, args.inputs, args.out, semantics=args.semantics,
+    written = predict_files(args.checkpoint, args.inputs, args.out, semantics=args.semantics, poses=args.poses,
                             show_progress=not args.no_progress, force=args.force)
-    print(f"wrote {len(written)} depth maps (.npy and .png) to {args.out}")
+    depths = [p for p in written if p.name.endswith("_depth.npy")]
+    print(f"wrote {len(depths)} depth maps (.npy and .png) to {args.out}")
+    if args.poses:
+        print(f"wrote the trajectory of {len(depths)} frames (the pose network's scale): {args.out}/trajectory.txt "
+              "(KITTI), trajectory_tum.txt (TUM), trajectory.png; score it with sdjax eval pose --pred "
+              f"{args.out}/trajectory.txt --gt GT")
     return 0
 
 
@@ -501,6 +506,10 @@ def _add_predict(sub) -> None:
     p.add_argument("--checkpoint", required=True, help="a training workdir (or its checkpoints/ folder)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--semantics", help="folder of trainId PNGs named like the images (dual-encoder models)")
+    p.add_argument("--poses", action="store_true",
+                   help="also chain the pose network over the frames (one video, one folder of frames in name "
+                   "order, or image files in order; at least 3): OUT/trajectory.txt (KITTI), trajectory_tum.txt "
+                   "(TUM) and a top view, trajectory.png, in the network's own scale")
     _progress(p)
     _force(p)
     p.set_defaults(func=_predict)

@@ -8,6 +8,14 @@ Monodepth2's ``test_simple.py``). Video frames are named ``<video>_<%06d>``.
 
 The dual-encoder model needs a semantic map per frame: ``semantics`` is a folder holding
 a trainId PNG with each image's file name (for a video: ``%06d.png`` per frame index).
+
+With ``poses``, the frames are one sequence (a video, a folder of frames in name order, or
+image files in the order given) and the pose network is chained over consecutive frames,
+as ``eval pose`` does: ``<out>/trajectory.txt`` (KITTI's 12 columns, ``T_w_c`` of each
+frame, the first the identity), ``<out>/trajectory_tum.txt`` (TUM, a timestamp of 0.1 s per
+frame, KITTI's 10 Hz, as ``eval pose --out`` writes) and a top view, ``<out>/trajectory.png``. The translations are in the pose
+network's own scale (a monocular network's: ``eval pose --pred`` aligns them to ground
+truth by a similarity, as the paper's protocol does).
 """
 
 from __future__ import annotations
@@ -21,10 +29,13 @@ from tqdm.auto import tqdm
 
 from sdjax.data.errors import DataError
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
+from sdjax.data.trajectory import write_kitti, write_tum
 from sdjax.errors import ArgumentError
 from sdjax.outputs import Outputs
 from sdjax.evaluation.depth import resize_to
-from sdjax.models import predict_depths
+from sdjax.evaluation.figures import trajectory_plot
+from sdjax.evaluation.pose import chain
+from sdjax.models import predict_depths, predict_pair_poses
 from sdjax.train.checkpoint import load_trained
 from sdjax.visual import depth_colour, write_rgb
 
@@ -32,6 +43,8 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 #: The largest frame predict reads (an 18000 x 6000 image would need ~9 GB on the way).
 MAX_PIXELS = 40_000_000
+#: What ``poses=True`` writes besides the depth maps.
+TRAJECTORY_FILES = ("trajectory.txt", "trajectory_tum.txt", "trajectory.png")
 
 
 def _frames(inputs) -> Iterator[tuple[str, Path, int | None]]:
@@ -91,9 +104,10 @@ class _Video:
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
 
 
-def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 4, show_progress: bool = True,
-                  force: bool = False) -> list[Path]:
-    """Writes the depth of every input frame under ``out``; returns the ``.npy`` paths.
+def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 4, poses: bool = False,
+                  show_progress: bool = True, force: bool = False) -> list[Path]:
+    """Writes the depth of every input frame under ``out``; returns the ``.npy`` paths
+    (and, with ``poses``, the trajectory's files after them).
 
     Args:
       checkpoint: a training workdir or its ``checkpoints/`` folder.
@@ -101,16 +115,21 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
       out: the output folder.
       semantics: a folder of trainId PNGs named like the images (dual-encoder models).
       batch_size: images per network call.
+      poses: also chain the pose network over the frames, one sequence of at least 3
+        (the module's docstring says what is written).
       force: replace files under ``out`` that sdjax did not write. Never allowed, whatever
         ``force``: ``out`` an input folder (``sdjax.outputs``). Both are checked before
         anything is predicted.
     """
     frames = list(_frames(inputs))
     _check_unique_names(frames)
+    if poses:
+        _check_sequence(inputs, frames)
     # Never into an input folder (a folder given or one inside it, the folder of an image or
     # video given, the semantic maps): outputs there would be read back as inputs, or replace them.
     outputs = Outputs(out, arg="out", command="predict", force=force, inputs=[*inputs, semantics])
-    outputs.claim([f"{name}_depth{ext}" for name, _, _ in frames for ext in (".npy", ".png")])
+    outputs.claim([f"{name}_depth{ext}" for name, _, _ in frames for ext in (".npy", ".png")]
+                  + (list(TRAJECTORY_FILES) if poses else []))
     model, params, config, _ = load_trained(checkpoint)
     needs_semantics = config.depth.semantic_encoder
     if semantics is not None and not needs_semantics:
@@ -124,7 +143,7 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                             checkpoint=checkpoint, semantics=None)
     out = Path(out)
     video = _Video()
-    written = []
+    written, sequence = [], []
     bar = tqdm(total=len(frames), desc="predict", unit="image", disable=not show_progress)
     for start in range(0, len(frames), batch_size):
         chunk = frames[start : start + batch_size]
@@ -141,6 +160,8 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                 labels.append(resize_labels(read_labels(sem_path, image.shape[:2]), config.height, config.width))
         depth = predict_depths(model, params, np.stack(images), np.stack(labels) if labels else None,
                                batch_size=batch_size)
+        if poses:
+            sequence.extend(images)
         for (name, _, _), d, size in zip(chunk, depth, sizes):
             d = resize_to(d, size).astype(np.float32)
             np.save(out / f"{name}_depth.npy", d)
@@ -149,4 +170,22 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
         outputs.record(*(f"{name}_depth{ext}" for name, _, _ in chunk for ext in (".npy", ".png")))
         bar.update(len(chunk))
     bar.close()
+    if poses:
+        T_w_c = chain(predict_pair_poses(model, params, np.stack(sequence), batch_size=8))
+        written += [write_kitti(out / "trajectory.txt", T_w_c),
+                    write_tum(out / "trajectory_tum.txt", T_w_c),
+                    trajectory_plot(out / "trajectory.png", {"sdjax (the pose network's scale)": T_w_c},
+                                    title=f"{len(T_w_c)} frames, chained")]
+        outputs.record(*TRAJECTORY_FILES)
     return written
+
+
+def _check_sequence(inputs, frames) -> None:
+    """``poses`` needs one sequence: a video, a folder, or image files, of >= 3 frames."""
+    kinds = [Path(i).is_dir() or Path(i).suffix.lower() in VIDEO_SUFFIXES for i in inputs]
+    if len(inputs) > 1 and any(kinds):
+        raise ArgumentError("{inputs:name}: --poses chains one sequence: one video, one folder of frames, or image "
+                            f"files in order; got {len(inputs)} inputs", inputs=None)
+    if len(frames) < 3:
+        raise ArgumentError(f"{{inputs:name}}: --poses needs a sequence of at least 3 frames (the pose network sees "
+                            f"three at a time); got {len(frames)}", inputs=None)

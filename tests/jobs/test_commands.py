@@ -181,3 +181,64 @@ def test_eval_precomputed_predictions(tmp_path, capsys):
     write_kitti(tmp_path / "short.txt", T[:100])
     err = _usage_error(["eval", "pose", "--pred", str(tmp_path / "short.txt"), "--gt", str(tmp_path / "gt.txt")], capsys)
     assert "has 100 poses but --gt" in err and "has 120" in err
+
+
+@pytest.fixture(scope="module")
+def sequence(tmp_path_factory):
+    """Twelve consecutive held-out frames at the training size, as PNG files, with their
+    labels and the drive's true trajectory in KITTI's and TUM's formats."""
+    from sdjax.data.trajectory import write_tum
+
+    folder = tmp_path_factory.mktemp("sequence")
+    drive = make_split("test", SplitSpec(1, 12, CONFIG.height, CONFIG.width))[0]
+    (folder / "images").mkdir()
+    (folder / "semantics").mkdir()
+    for i in range(12):
+        f = drive.frame(i)
+        cv2.imwrite(str(folder / "images" / f"{i:04d}.png"),
+                    cv2.cvtColor((f["rgb"] * 255).round().astype(np.uint8), cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(folder / "semantics" / f"{i:04d}.png"), f["semantics"].astype(np.uint8))
+    T_gt = drive.world.T_w_c[:12].astype(np.float64)
+    write_kitti(folder / "gt.txt", T_gt)
+    write_tum(folder / "gt_tum.txt", T_gt)
+    return folder, T_gt
+
+
+def test_predict_poses_writes_the_trajectory_that_eval_pose_scores(trained, sequence, tmp_path, capsys):
+    from sdjax.data.io import read_image
+    from sdjax.evaluation import evaluate_pose
+    from sdjax.models import predict_pair_poses
+    from sdjax.train import load_trained
+
+    folder, T_gt = sequence
+    out = tmp_path / "pred"
+    assert main(["predict", str(folder / "images"), "--poses", "--checkpoint", str(trained), "--semantics",
+                 str(folder / "semantics"), "--out", str(out), "--no-progress"]) == 0
+    said = capsys.readouterr().out
+    assert "wrote 12 depth maps" in said and "trajectory of 12 frames" in said
+    T = np.loadtxt(out / "trajectory.txt").reshape(-1, 3, 4)
+    assert T.shape == (12, 3, 4) and np.allclose(T[0], np.eye(4)[:3])
+    assert (out / "trajectory.png").stat().st_size > 0 and len((out / "trajectory_tum.txt").read_text().splitlines()) == 12
+    # The same numbers as the pose network on the same frames, scored directly.
+    model, params, _, _ = load_trained(trained)
+    images = np.stack([read_image(p) for p in sorted((folder / "images").glob("*.png"))])
+    direct = evaluate_pose(T_gt, predict_pair_poses(model, params, images))
+    for pred, gt in (("trajectory.txt", "gt.txt"), ("trajectory_tum.txt", "gt_tum.txt")):
+        assert main(["eval", "pose", "--pred", str(out / pred), "--gt", str(folder / gt), "--json",
+                     str(tmp_path / f"{pred}.json")]) == 0
+        scored = json.loads((tmp_path / f"{pred}.json").read_text())
+        np.testing.assert_allclose(scored["ate_5_mean"], direct["ate_5_mean"], rtol=1e-5)
+        np.testing.assert_allclose(scored["ate_3_mean"], direct["ate_3_mean"], rtol=1e-5)
+    capsys.readouterr()
+
+
+def test_predict_poses_needs_one_sequence_of_three_frames(trained, sequence, test_frames, tmp_path, capsys):
+    folder, _ = sequence
+    images = sorted((folder / "images").glob("*.png"))
+    args = ["--poses", "--checkpoint", str(trained), "--semantics", str(folder / "semantics"), "--no-progress"]
+    err = _usage_error(["predict", *map(str, images[:2]), *args, "--out", str(tmp_path / "a")], capsys)
+    assert "--poses needs a sequence of at least 3 frames (the pose network sees three at a time); got 2" in err
+    err = _usage_error(["predict", str(folder / "images"), str(test_frames[0] / "images"), *args, "--out",
+                        str(tmp_path / "b")], capsys)
+    assert "--poses chains one sequence" in err and "got 2 inputs" in err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
