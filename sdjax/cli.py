@@ -18,7 +18,7 @@ import numpy as np
 from sdjax import hostmem
 from sdjax.config import available_configs, load_config
 from sdjax.data.kitti import (
-    KittiRaw, convert_labels, export_annotated_depths, export_gt_depths, lidar_overlay, read_split,
+    KittiRaw, camera_matrix, convert_labels, export_annotated_depths, export_gt_depths, lidar_overlay, read_split,
 )
 from sdjax.data.synthetic.export import export
 from sdjax.errors import ArgumentError
@@ -35,7 +35,7 @@ from sdjax.train.loop import claim_workdir
 
 #: Library parameters whose flag is not ``--`` + the name with dashes.
 _FLAG_OF = {"json_path": "--json", "out_dir": "--out", "input_dir": "--input", "name_or_file": "--config",
-            "inputs": "INPUT"}
+            "inputs": "INPUT", "intrinsics": "--fx --fy --cx --cy"}
 
 
 def _flag(name: str) -> str:
@@ -294,11 +294,34 @@ def _write_json(outputs, path, results: dict) -> None:
         print(f"\nwrote {path}")
 
 
+def _intrinsics(args: argparse.Namespace):
+    """``predict``'s K from ``--calib`` or ``--fx --fy --cx --cy`` (None: the default), and where it came from."""
+    given = {f: getattr(args, f) for f in ("fx", "fy", "cx", "cy")}
+    named = [f"--{f}" for f, v in given.items() if v is not None]
+    if (named or args.calib) and not args.pointcloud:
+        raise ArgumentError(f"{', '.join(named + (['--calib'] if args.calib else []))}: used only for point clouds; "
+                            "add --pointcloud or drop them")
+    if args.calib and named:
+        raise ArgumentError(f"--calib and {', '.join(named)}: give the intrinsics one way")
+    if named and len(named) < 4:
+        missing = [f"--{f}" for f, v in given.items() if v is None]
+        raise ArgumentError(f"{', '.join(named)}: the intrinsics need --fx, --fy, --cx and --cy together; missing "
+                            f"{', '.join(missing)}")
+    if args.calib:
+        return camera_matrix(args.calib, 2), f"{args.calib} (camera 2)"
+    if named:
+        return np.array([[args.fx, 0, args.cx], [0, args.fy, args.cy], [0, 0, 1]], np.float64), "--fx --fy --cx --cy"
+    return None, "given"
+
+
 def _predict(args: argparse.Namespace) -> int:
+    K, source = _intrinsics(args)
     written = predict_files(args.checkpoint, args.inputs, args.out, semantics=args.semantics, poses=args.poses,
+                            pointcloud=args.pointcloud, intrinsics=K, intrinsics_source=source,
                             show_progress=not args.no_progress, force=args.force)
     depths = [p for p in written if p.name.endswith("_depth.npy")]
-    print(f"wrote {len(depths)} depth maps (.npy and .png) to {args.out}")
+    print(f"wrote {len(depths)} depth maps (.npy and .png){' and point clouds (.ply)' if args.pointcloud else ''} "
+          f"to {args.out}")
     if args.poses:
         print(f"wrote the trajectory of {len(depths)} frames (the pose network's scale): {args.out}/trajectory.txt "
               "(KITTI), trajectory_tum.txt (TUM), trajectory.png; score it with sdjax eval pose --pred "
@@ -510,6 +533,17 @@ def _add_predict(sub) -> None:
                    help="also chain the pose network over the frames (one video, one folder of frames in name "
                    "order, or image files in order; at least 3): OUT/trajectory.txt (KITTI), trajectory_tum.txt "
                    "(TUM) and a top view, trajectory.png, in the network's own scale")
+    g = p.add_argument_group("point clouds", "--pointcloud writes OUT/<name>_points.ply per frame: each pixel's 3D "
+                             "point (camera frame, the network's depth scale) coloured by the image, through the "
+                             "intrinsics of the input frames: --calib, or --fx --fy --cx --cy (pixels, centres at "
+                             "integers), or by default fx = fy = 0.58 x width (KITTI's field of view) and the image "
+                             "centre. The file's header says which.")
+    g.add_argument("--pointcloud", action="store_true", help="also write a coloured PLY point cloud per frame")
+    g.add_argument("--calib", metavar="FILE", help="a KITTI calibration file (raw calib_cam_to_cam.txt or odometry "
+                   "calib.txt): camera 2's intrinsics, for frames at KITTI's native size")
+    for name in ("fx", "fy", "cx", "cy"):
+        g.add_argument(f"--{name}", type=float if name in ("cx", "cy") else _positive_float, metavar="PX",
+                       help=f"intrinsics: {name} in pixels of the input frames")
     _progress(p)
     _force(p)
     p.set_defaults(func=_predict)

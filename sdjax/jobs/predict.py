@@ -16,6 +16,12 @@ frame, the first the identity), ``<out>/trajectory_tum.txt`` (TUM, a timestamp o
 frame, KITTI's 10 Hz, as ``eval pose --out`` writes) and a top view, ``<out>/trajectory.png``. The translations are in the pose
 network's own scale (a monocular network's: ``eval pose --pred`` aligns them to ground
 truth by a similarity, as the paper's protocol does).
+
+With ``pointcloud``, each frame's depth also becomes ``<out>/<name>_points.ply``: every
+pixel's 3D point in the camera frame, coloured by the frame (``sdjax.data.pointcloud``),
+through ``intrinsics`` (``[3, 3]`` for the input frames' size: from a KITTI calibration
+file or given) or, when none are given, ``default_intrinsics``; the header comments say
+which, and that the depth is the network's own scale.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from tqdm.auto import tqdm
 
 from sdjax.data.errors import DataError
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
+from sdjax.data.pointcloud import default_intrinsics, point_cloud, write_ply
 from sdjax.data.trajectory import write_kitti, write_tum
 from sdjax.errors import ArgumentError
 from sdjax.outputs import Outputs
@@ -105,6 +112,7 @@ class _Video:
 
 
 def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 4, poses: bool = False,
+                  pointcloud: bool = False, intrinsics=None, intrinsics_source: str = "given",
                   show_progress: bool = True, force: bool = False) -> list[Path]:
     """Writes the depth of every input frame under ``out``; returns the ``.npy`` paths
     (and, with ``poses``, the trajectory's files after them).
@@ -117,6 +125,10 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
       batch_size: images per network call.
       poses: also chain the pose network over the frames, one sequence of at least 3
         (the module's docstring says what is written).
+      pointcloud: also write a coloured PLY point cloud per frame.
+      intrinsics: ``[3, 3]`` K of the input frames for the point clouds (default:
+        ``default_intrinsics`` of each frame's size); ``intrinsics_source`` says where it
+        came from, in the files' header.
       force: replace files under ``out`` that sdjax did not write. Never allowed, whatever
         ``force``: ``out`` an input folder (``sdjax.outputs``). Both are checked before
         anything is predicted.
@@ -125,11 +137,19 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
     _check_unique_names(frames)
     if poses:
         _check_sequence(inputs, frames)
+    if intrinsics is not None:
+        if not pointcloud:
+            raise ArgumentError("{intrinsics:name}: used only for point clouds; add --pointcloud or drop them",
+                                intrinsics=None)
+        intrinsics = np.asarray(intrinsics, np.float64)
+        if intrinsics.shape != (3, 3) or not np.all(np.isfinite(intrinsics)) or min(intrinsics[0, 0], intrinsics[1, 1]) <= 0:
+            raise ArgumentError("{intrinsics}: expected a [3, 3] pinhole matrix with positive focal lengths",
+                                intrinsics=intrinsics.tolist())
     # Never into an input folder (a folder given or one inside it, the folder of an image or
     # video given, the semantic maps): outputs there would be read back as inputs, or replace them.
     outputs = Outputs(out, arg="out", command="predict", force=force, inputs=[*inputs, semantics])
-    outputs.claim([f"{name}_depth{ext}" for name, _, _ in frames for ext in (".npy", ".png")]
-                  + (list(TRAJECTORY_FILES) if poses else []))
+    exts = (".npy", ".png") + ((".ply",) if pointcloud else ())
+    outputs.claim([_output(name, ext) for name, _, _ in frames for ext in exts] + (list(TRAJECTORY_FILES) if poses else []))
     model, params, config, _ = load_trained(checkpoint)
     needs_semantics = config.depth.semantic_encoder
     if semantics is not None and not needs_semantics:
@@ -147,9 +167,11 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
     bar = tqdm(total=len(frames), desc="predict", unit="image", disable=not show_progress)
     for start in range(0, len(frames), batch_size):
         chunk = frames[start : start + batch_size]
-        images, labels, sizes = [], [], []
+        images, labels, sizes, originals = [], [], [], []
         for name, path, index in chunk:
             image = read_image(path) if index is None else video.read(path, index)
+            if pointcloud:
+                originals.append(image)
             if image.shape[0] * image.shape[1] > MAX_PIXELS:
                 raise DataError(path, f"{image.shape[0]} x {image.shape[1]} pixels is more than sdjax predict "
                                       f"handles ({MAX_PIXELS // 10**6} megapixels); downscale it first")
@@ -162,12 +184,21 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                                batch_size=batch_size)
         if poses:
             sequence.extend(images)
-        for (name, _, _), d, size in zip(chunk, depth, sizes):
+        for k, ((name, _, _), d, size) in enumerate(zip(chunk, depth, sizes)):
             d = resize_to(d, size).astype(np.float32)
             np.save(out / f"{name}_depth.npy", d)
             write_rgb(out / f"{name}_depth.png", depth_colour(d))
             written.append(out / f"{name}_depth.npy")
-        outputs.record(*(f"{name}_depth{ext}" for name, _, _ in chunk for ext in (".npy", ".png")))
+            if pointcloud:
+                K = intrinsics if intrinsics is not None else default_intrinsics(*size)
+                source = intrinsics_source if intrinsics is not None else (
+                    f"default: fx = fy = 0.58 x width, principal point at the centre, for {size[1]}x{size[0]}")
+                points, colours = point_cloud(d, originals[k], K)
+                write_ply(out / _output(name, ".ply"), points, colours, comments=[
+                    "sdjax predict: camera frame (x right, y down, z forward), pixel centres at integers",
+                    "depth scale: the network's own (monocular, up to an unknown global factor)",
+                    f"intrinsics: {source}: fx {K[0, 0]:.6g} fy {K[1, 1]:.6g} cx {K[0, 2]:.6g} cy {K[1, 2]:.6g}"])
+        outputs.record(*(_output(name, ext) for name, _, _ in chunk for ext in exts))
         bar.update(len(chunk))
     bar.close()
     if poses:
@@ -178,6 +209,10 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                                     title=f"{len(T_w_c)} frames, chained")]
         outputs.record(*TRAJECTORY_FILES)
     return written
+
+
+def _output(name: str, ext: str) -> str:
+    return f"{name}_points.ply" if ext == ".ply" else f"{name}_depth{ext}"
 
 
 def _check_sequence(inputs, frames) -> None:

@@ -242,3 +242,37 @@ def test_predict_poses_needs_one_sequence_of_three_frames(trained, sequence, tes
                         str(tmp_path / "b")], capsys)
     assert "--poses chains one sequence" in err and "got 2 inputs" in err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_predict_pointcloud_through_a_kitti_calibration(trained, test_frames, tmp_path, capsys):
+    from sdjax.data.pointcloud import read_ply
+
+    folder, frames = test_frames
+    H, W = frames[0]["depth"].shape
+    calib = tmp_path / "calib.txt"  # an odometry sequence's calib.txt: P0..P3, 3 x 4 each
+    P2 = [0.9 * W, 0, W / 2, 44.0, 0, 0.9 * W, H / 2, 0.2, 0, 0, 1, 0.003]
+    calib.write_text("".join(f"P{i}: " + " ".join(map(str, P2)) + "\n" for i in range(4)))
+    out = tmp_path / "pc"
+    assert main(["predict", str(folder / "images" / "f1.png"), "--checkpoint", str(trained), "--semantics",
+                 str(folder / "semantics"), "--out", str(out), "--pointcloud", "--calib", str(calib),
+                 "--no-progress"]) == 0
+    assert "and point clouds (.ply)" in capsys.readouterr().out
+    points, colours, comments = read_ply(out / "f1_points.ply")
+    assert f"intrinsics: {calib} (camera 2): fx {0.9 * W:.6g}" in comments[-1]
+    assert "the network's own" in comments[1]
+    K = np.array(P2).reshape(3, 4)[:, :3]
+    uv = points @ K.T
+    grid = np.stack(np.meshgrid(np.arange(W), np.arange(H)), -1).reshape(-1, 2)
+    np.testing.assert_allclose(uv[:, :2] / uv[:, 2:], grid, atol=1e-3)
+    np.testing.assert_allclose(points[:, 2].reshape(H, W), np.load(out / "f1_depth.npy"), rtol=1e-6)
+    assert colours.shape == (H * W, 3)
+    base = ["predict", str(folder / "images"), "--checkpoint", str(trained), "--semantics", str(folder / "semantics"),
+            "--out", str(tmp_path / "x")]
+    assert "--calib: used only for point clouds" in _usage_error([*base, "--calib", str(calib)], capsys)
+    assert "--calib and --fx: give the intrinsics one way" in _usage_error(
+        [*base, "--pointcloud", "--calib", str(calib), "--fx", "10"], capsys)
+    assert "missing --fy, --cx" in _usage_error([*base, "--pointcloud", "--fx", "10", "--cy", "3"], capsys)
+    calib.write_text("K: 1 2 3\n")
+    assert "neither `P_rect_02` (KITTI raw) nor `P2` (odometry)" in _usage_error([*base, "--pointcloud", "--calib",
+                                                                                  str(calib)], capsys)
+    assert not (tmp_path / "x").exists()

@@ -114,3 +114,16 @@ def odometry_calibration(sequence_dir, camera: int) -> Calibration:
         T[:3] = _field(calib, path, "Tr", (3, 4))
     return Calibration(camera=camera, K=P[:, :3].copy(), P_rect=P, R_rect_00=np.eye(4), T_cam0_velo=T,
                        image_size=None)
+
+
+def camera_matrix(path, camera: int = 2) -> np.ndarray:
+    """``[3, 3]`` intrinsics of ``camera`` (2 or 3) from one KITTI calibration file: a raw
+    recording's ``calib_cam_to_cam.txt`` (``P_rect_0N``) or an odometry sequence's
+    ``calib.txt`` (``PN``), whichever ``path`` is, for the native rectified image."""
+    path = Path(path)
+    calib = read_calib_file(path)
+    key = f"P_rect_{camera:02d}" if f"P_rect_{camera:02d}" in calib else f"P{camera}"
+    if key not in calib:
+        raise DataError(path, f"neither `P_rect_{camera:02d}` (KITTI raw) nor `P{camera}` (odometry): not a KITTI "
+                              f"calibration file of camera {camera}")
+    return _field(calib, path, key, (3, 4))[:, :3].copy()
