@@ -318,10 +318,12 @@ def _predict(args: argparse.Namespace) -> int:
     K, source = _intrinsics(args)
     written = predict_files(args.checkpoint, args.inputs, args.out, semantics=args.semantics, poses=args.poses,
                             pointcloud=args.pointcloud, intrinsics=K, intrinsics_source=source,
-                            show_progress=not args.no_progress, force=args.force)
+                            video_out=args.video_out, show_progress=not args.no_progress, force=args.force)
     depths = [p for p in written if p.name.endswith("_depth.npy")]
     print(f"wrote {len(depths)} depth maps (.npy and .png){' and point clouds (.ply)' if args.pointcloud else ''} "
           f"to {args.out}")
+    for video in (p for p in written if p.suffix == ".mp4"):
+        print(f"wrote {video} (each frame beside its depth)")
     if args.poses:
         print(f"wrote the trajectory of {len(depths)} frames (the pose network's scale): {args.out}/trajectory.txt "
               "(KITTI), trajectory_tum.txt (TUM), trajectory.png; score it with sdjax eval pose --pred "
@@ -533,6 +535,9 @@ def _add_predict(sub) -> None:
                    help="also chain the pose network over the frames (one video, one folder of frames in name "
                    "order, or image files in order; at least 3): OUT/trajectory.txt (KITTI), trajectory_tum.txt "
                    "(TUM) and a top view, trajectory.png, in the network's own scale")
+    p.add_argument("--video-out", action="store_true",
+                   help="also write the image inputs, in order, as OUT/depth.mp4: each frame beside its depth, "
+                   "10 frames/s (a video input always gets OUT/<video>_depth.mp4, at its own rate)")
     g = p.add_argument_group("point clouds", "--pointcloud writes OUT/<name>_points.ply per frame: each pixel's 3D "
                              "point (camera frame, the network's depth scale) coloured by the image, through the "
                              "intrinsics of the input frames: --calib, or --fx --fy --cx --cy (pixels, centres at "

@@ -22,6 +22,11 @@ pixel's 3D point in the camera frame, coloured by the frame (``sdjax.data.pointc
 through ``intrinsics`` (``[3, 3]`` for the input frames' size: from a KITTI calibration
 file or given) or, when none are given, ``default_intrinsics``; the header comments say
 which, and that the depth is the network's own scale.
+
+A video input also becomes ``<out>/<video>_depth.mp4``: each frame beside its depth (magma,
+as the PNGs), at the video's frame rate; with ``video_out``, the image inputs too, in the
+order given, as ``<out>/depth.mp4`` at 10 frames per second (KITTI's rate), each frame
+resized to the first's size.
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 #: The largest frame predict reads (an 18000 x 6000 image would need ~9 GB on the way).
 MAX_PIXELS = 40_000_000
+#: The side-by-side video of the image inputs (``video_out``) and its frame rate.
+IMAGES_VIDEO, IMAGES_FPS = "depth.mp4", 10.0
 #: What ``poses=True`` writes besides the depth maps.
 TRAJECTORY_FILES = ("trajectory.txt", "trajectory_tum.txt", "trajectory.png")
 
@@ -113,7 +120,7 @@ class _Video:
 
 def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 4, poses: bool = False,
                   pointcloud: bool = False, intrinsics=None, intrinsics_source: str = "given",
-                  show_progress: bool = True, force: bool = False) -> list[Path]:
+                  video_out: bool = False, show_progress: bool = True, force: bool = False) -> list[Path]:
     """Writes the depth of every input frame under ``out``; returns the ``.npy`` paths
     (and, with ``poses``, the trajectory's files after them).
 
@@ -129,6 +136,7 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
       intrinsics: ``[3, 3]`` K of the input frames for the point clouds (default:
         ``default_intrinsics`` of each frame's size); ``intrinsics_source`` says where it
         came from, in the files' header.
+      video_out: also write the image inputs as one side-by-side video (videos always are).
       force: replace files under ``out`` that sdjax did not write. Never allowed, whatever
         ``force``: ``out`` an input folder (``sdjax.outputs``). Both are checked before
         anything is predicted.
@@ -149,7 +157,9 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
     # video given, the semantic maps): outputs there would be read back as inputs, or replace them.
     outputs = Outputs(out, arg="out", command="predict", force=force, inputs=[*inputs, semantics])
     exts = (".npy", ".png") + ((".ply",) if pointcloud else ())
-    outputs.claim([_output(name, ext) for name, _, _ in frames for ext in exts] + (list(TRAJECTORY_FILES) if poses else []))
+    videos = _videos(frames, video_out)
+    outputs.claim([_output(name, ext) for name, _, _ in frames for ext in exts] + sorted(set(videos.values()))
+                  + (list(TRAJECTORY_FILES) if poses else []))
     model, params, config, _ = load_trained(checkpoint)
     needs_semantics = config.depth.semantic_encoder
     if semantics is not None and not needs_semantics:
@@ -163,15 +173,14 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                             checkpoint=checkpoint, semantics=None)
     out = Path(out)
     video = _Video()
-    written, sequence = [], []
+    written, sequence, writers = [], [], {}
     bar = tqdm(total=len(frames), desc="predict", unit="image", disable=not show_progress)
     for start in range(0, len(frames), batch_size):
         chunk = frames[start : start + batch_size]
         images, labels, sizes, originals = [], [], [], []
         for name, path, index in chunk:
             image = read_image(path) if index is None else video.read(path, index)
-            if pointcloud:
-                originals.append(image)
+            originals.append(image)
             if image.shape[0] * image.shape[1] > MAX_PIXELS:
                 raise DataError(path, f"{image.shape[0]} x {image.shape[1]} pixels is more than sdjax predict "
                                       f"handles ({MAX_PIXELS // 10**6} megapixels); downscale it first")
@@ -184,10 +193,13 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                                batch_size=batch_size)
         if poses:
             sequence.extend(images)
-        for k, ((name, _, _), d, size) in enumerate(zip(chunk, depth, sizes)):
+        for k, ((name, path, index), d, size) in enumerate(zip(chunk, depth, sizes)):
             d = resize_to(d, size).astype(np.float32)
             np.save(out / f"{name}_depth.npy", d)
-            write_rgb(out / f"{name}_depth.png", depth_colour(d))
+            colour = depth_colour(d)
+            write_rgb(out / f"{name}_depth.png", colour)
+            if (path, index is not None) in videos:
+                _write_frame(writers, out / videos[path, index is not None], path, index, originals[k], colour)
             written.append(out / f"{name}_depth.npy")
             if pointcloud:
                 K = intrinsics if intrinsics is not None else default_intrinsics(*size)
@@ -201,6 +213,10 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
         outputs.record(*(_output(name, ext) for name, _, _ in chunk for ext in exts))
         bar.update(len(chunk))
     bar.close()
+    for writer, _, _ in writers.values():
+        writer.release()
+    outputs.record(*sorted({name for name in videos.values() if (out / name).exists()}))
+    written += [out / name for name in sorted(set(videos.values()))]
     if poses:
         T_w_c = chain(predict_pair_poses(model, params, np.stack(sequence), batch_size=8))
         written += [write_kitti(out / "trajectory.txt", T_w_c),
@@ -209,6 +225,37 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
                                     title=f"{len(T_w_c)} frames, chained")]
         outputs.record(*TRAJECTORY_FILES)
     return written
+
+
+def _videos(frames, video_out: bool) -> dict:
+    """``(input path, is a video) -> the side-by-side video it goes into``."""
+    videos = {}
+    for name, path, index in frames:
+        if index is not None:
+            videos[path, True] = f"{path.stem}_depth.mp4"
+        elif video_out:
+            videos[path, False] = IMAGES_VIDEO
+    return videos
+
+
+def _write_frame(writers: dict, target: Path, path: Path, index, image: np.ndarray, colour: np.ndarray) -> None:
+    """Appends ``image | colour`` to the video ``target`` (opened on its first frame)."""
+    if target not in writers:
+        fps = IMAGES_FPS
+        if index is not None:
+            cap = cv2.VideoCapture(str(path))
+            fps = cap.get(cv2.CAP_PROP_FPS) or IMAGES_FPS
+            cap.release()
+        h, w = image.shape[:2]
+        writer = cv2.VideoWriter(str(target), cv2.VideoWriter_fourcc(*"mp4v"), fps, (2 * w, h))
+        if not writer.isOpened():
+            raise OSError(f"{target}: OpenCV could not open an mp4 writer (mp4v) here")
+        writers[target] = (writer, h, w)
+    writer, h, w = writers[target]
+    if image.shape[:2] != (h, w):
+        image, colour = resize_image(image, h, w), cv2.resize(colour, (w, h), interpolation=cv2.INTER_NEAREST)
+    frame = np.concatenate([(np.clip(image, 0, 1) * 255).round().astype(np.uint8), colour], axis=1)
+    writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
 
 
 def _output(name: str, ext: str) -> str:

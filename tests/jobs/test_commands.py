@@ -82,6 +82,46 @@ def test_predict_video(trained, test_frames, tmp_path):
     assert main(["predict", str(video), "--checkpoint", str(trained), "--semantics", str(sem), "--out", str(out),
                  "--no-progress"]) == 0
     assert sorted(p.name for p in out.glob("*.npy")) == [f"drive_{i:06d}_depth.npy" for i in range(3)]
+    # The side-by-side video: each frame beside its depth PNG, at the input's rate.
+    _check_side_by_side(out / "drive_depth.mp4", [video_frame for video_frame in _read_video(video)],
+                        [out / f"drive_{i:06d}_depth.png" for i in range(3)], fps=10)
+
+
+def test_predict_video_out_of_an_image_sequence(trained, test_frames, tmp_path, capsys):
+    folder, frames = test_frames
+    out = tmp_path / "out"
+    assert main(["predict", str(folder / "images"), "--checkpoint", str(trained), "--semantics",
+                 str(folder / "semantics"), "--out", str(out), "--video-out", "--no-progress"]) == 0
+    assert f"wrote {out / 'depth.mp4'} (each frame beside its depth)" in capsys.readouterr().out
+    images = [cv2.cvtColor(cv2.imread(str(folder / "images" / f"f{i}.png")), cv2.COLOR_BGR2RGB) for i in range(3)]
+    _check_side_by_side(out / "depth.mp4", images, [out / f"f{i}_depth.png" for i in range(3)], fps=10)
+
+
+def _read_video(path):
+    cap, frames = cv2.VideoCapture(str(path)), []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            cap.release()
+            return frames
+        frames.append(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+
+
+def _check_side_by_side(path, images, depth_pngs, *, fps):
+    cap = cv2.VideoCapture(str(path))
+    assert cap.get(cv2.CAP_PROP_FPS) == fps
+    cap.release()
+    got = _read_video(path)
+    assert len(got) == len(images)
+    for frame, image, png in zip(got, images, depth_pngs):
+        h, w = image.shape[:2]
+        assert frame.shape == (h, 2 * w, 3)
+        colour = cv2.cvtColor(cv2.imread(str(png)), cv2.COLOR_BGR2RGB)
+        # mp4v is lossy: each half within a few grey levels of what it shows, on average
+        # (the other half, or another frame's depth, is tens of levels away).
+        assert np.abs(frame[:, :w].astype(float) - image).mean() < 8
+        assert np.abs(frame[:, w:].astype(float) - colour).mean() < 8
+        assert np.abs(frame[:, w:].astype(float) - image).mean() > 20
 
 
 def _usage_error(argv, capsys):
