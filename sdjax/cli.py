@@ -27,6 +27,7 @@ from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.jobs import (eval_depth, eval_pose, export_model, run_demo, predict_files, run_geometry_demo, run_training,
                         save_json)
+from sdjax.jobs.export import FORMATS as EXPORT_FORMATS
 from sdjax.jobs.export import PLATFORMS as EXPORT_PLATFORMS
 from sdjax.jobs.evaluate import DATA
 from sdjax.train import Interrupted, NonFiniteError
@@ -332,11 +333,12 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    summary = export_model(args.checkpoint, args.out, height=args.height, width=args.width, batch=args.batch,
-                           platforms=args.platforms, force=args.force)
+    summary = export_model(args.checkpoint, args.out, format=args.format, height=args.height, width=args.width,
+                           batch=args.batch, platforms=args.platforms, force=args.force)
     shapes = lambda part: ", ".join("x".join(map(str, a["shape"])) for a in summary[part]["inputs"])  # noqa: E731
-    print(f"wrote {args.out}/depth.stablehlo ({shapes('depth')}), {args.out}/pose.stablehlo ({shapes('pose')}) and "
-          f"export.json: step {summary['step']}, for {', '.join(summary['platforms'])}")
+    where = f", for {', '.join(summary['platforms'])}" if summary["platforms"] else ""
+    print(f"wrote {args.out}/{summary['depth']['file']} ({shapes('depth')}), {args.out}/{summary['pose']['file']} "
+          f"({shapes('pose')}) and export.json: step {summary['step']}{where}")
     return 0
 
 
@@ -557,19 +559,22 @@ def _add_predict(sub) -> None:
 def _add_export(sub) -> None:
     p = sub.add_parser(
         "export",
-        help="the depth and pose networks as serialized StableHLO, for other platforms and callers without sdjax",
+        help="the depth and pose networks as StableHLO or ONNX, for other platforms and callers without sdjax",
         description="Writes OUT/depth.stablehlo and OUT/pose.stablehlo (jax.export's serialized programs, the "
-        "weights included, lowered for --platforms) and OUT/export.json (inputs, outputs, step). Load one with "
-        "jax alone: jax.export.deserialize(open(path, 'rb').read()).call(...).",
+        "weights included, lowered for --platforms; load one with jax alone: jax.export.deserialize(open(path, "
+        "'rb').read()).call(...)), or with --format onnx OUT/depth.onnx and OUT/pose.onnx, and OUT/export.json "
+        "(inputs, outputs, step).",
     )
     p.add_argument("--checkpoint", required=True, help="a training workdir (or its checkpoints/ folder)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--format", choices=["stablehlo"], default="stablehlo", help="what to write (default: %(default)s)")
+    p.add_argument("--format", choices=sorted(EXPORT_FORMATS), default="stablehlo",
+                   help="stablehlo (jax.export, for --platforms) or onnx (jax2onnx: the onnx extra, pip install "
+                   "'sdjax[onnx]') (default: %(default)s)")
     p.add_argument("--height", type=_count, help="input height of the exported programs (default: the run's)")
     p.add_argument("--width", type=_count, help="input width (default: the run's)")
     p.add_argument("--batch", type=_count, default=1, help="images (snippets) per call (default: %(default)s)")
     p.add_argument("--platforms", nargs="+", default=["cpu"], choices=list(EXPORT_PLATFORMS),
-                   help="platforms to lower for, one program for all (default: cpu)")
+                   help="platforms to lower for, one program for all (stablehlo; default: cpu)")
     _force(p)
     p.set_defaults(func=_export)
 

@@ -143,7 +143,9 @@ def _crop(x, like):
 
 def _up2(x, like):
     b, h, w, c = x.shape
-    return _crop(jax.image.resize(x, (b, 2 * h, 2 * w, c), method="linear"), like)
+    # antialias only acts when shrinking, so off changes nothing here (bit-equal) and keeps
+    # the op within what ONNX converters translate.
+    return _crop(jax.image.resize(x, (b, 2 * h, 2 * w, c), method="linear", antialias=False), like)
 
 
 class DepthNet(nnx.Module):

@@ -20,7 +20,8 @@ import jax.numpy as jnp
 from sdjax.errors import ArgumentError
 from sdjax.models.model import Model, predict_disparities, predict_poses
 
-__all__ = ["PLATFORMS", "custom_call_targets", "export_depth", "export_pose", "portable_impl", "sdjax_targets"]
+__all__ = ["PLATFORMS", "custom_call_targets", "export_depth", "export_pose", "onnx_depth", "onnx_pose", "portable_impl",
+           "sdjax_targets"]
 
 #: The platforms ``jax.export`` lowers for.
 PLATFORMS = ("cpu", "cuda", "rocm", "tpu")
@@ -84,6 +85,47 @@ def export_pose(model: Model, params, *, height: int, width: int, batch: int = 1
     _check_size(height=height, width=width, batch=batch)
     snippets = jax.ShapeDtypeStruct((batch, 3, height, width, 3), jnp.float32)
     return _export(lambda s: predict_poses(model, params, s), platforms, (snippets,), "pose")
+
+
+def onnx_depth(model: Model, params, *, height: int, width: int, batch: int = 1) -> bytes:
+    """``export_depth``'s function as an ONNX model (``jax2onnx``, the ``onnx`` extra), its
+    inputs named ``images`` (and ``semantics``), its output ``depth``; the serialized bytes.
+    Build the model with ``portable_impl``'s convolutions (``"xla"`` gives ONNX ``Conv``s).
+    A layer ONNX cannot express is an ``ArgumentError`` naming it."""
+    _check_size(height=height, width=width, batch=batch)
+    images = jax.ShapeDtypeStruct((batch, height, width, 3), jnp.float32)
+    if model.depth_config.semantic_encoder:
+        def depth(images, semantics):
+            return 1.0 / predict_disparities(model, params, images, semantics)[0]
+        args, names = (images, jax.ShapeDtypeStruct((batch, height, width), jnp.int32)), ["images", "semantics"]
+    else:
+        def depth(images):
+            return 1.0 / predict_disparities(model, params, images, None)[0]
+        args, names = (images,), ["images"]
+    return to_onnx_bytes(depth, args, name="depth", input_names=names, output_names=["depth"])
+
+
+def onnx_pose(model: Model, params, *, height: int, width: int, batch: int = 1) -> bytes:
+    """``export_pose``'s function as an ONNX model: input ``snippets``, output ``T_src_tgt``."""
+    _check_size(height=height, width=width, batch=batch)
+    snippets = jax.ShapeDtypeStruct((batch, 3, height, width, 3), jnp.float32)
+    return to_onnx_bytes(lambda s: predict_poses(model, params, s), (snippets,), name="pose", input_names=["snippets"],
+                         output_names=["T_src_tgt"])
+
+
+def to_onnx_bytes(fn, args, *, name: str, input_names: Sequence[str], output_names: Sequence[str]) -> bytes:
+    """``fn`` at ``args`` (shapes and dtypes) through ``jax2onnx.to_onnx``, serialized; what
+    it cannot translate is an ``ArgumentError`` naming the network and the operation."""
+    try:
+        from jax2onnx import to_onnx
+    except ImportError:
+        raise ArgumentError("{format}: writing ONNX needs the onnx extra (pip install 'sdjax[onnx]': jax2onnx and "
+                            "onnxruntime)", format="onnx") from None
+    try:
+        proto = to_onnx(fn, list(args), model_name=name, input_names=list(input_names), output_names=list(output_names))
+    except NotImplementedError as e:
+        raise ArgumentError(f"{{format}}: jax2onnx cannot translate the {name} network: {e}", format="onnx") from None
+    return proto.SerializeToString()
 
 
 def _check_platforms(platforms: Sequence[str]) -> tuple[str, ...]:

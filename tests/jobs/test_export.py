@@ -53,3 +53,24 @@ def test_errors_name_the_flag_and_nothing_foreign_is_replaced(exported, sdjax_cl
     assert (mine / "depth.stablehlo").read_text() == "someone else's"
     status, _, err = sdjax_cli("export", "--checkpoint", run, "--out", tmp_path / "o", "--platforms", "gpu")
     assert status == 2 and "invalid choice: 'gpu'" in err
+
+
+def test_the_onnx_files_run_what_the_model_predicts(exported, sdjax_cli, tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    pytest.importorskip("jax2onnx")
+    run, _ = exported
+    out = tmp_path / "onnx"
+    status, said, err = sdjax_cli("export", "--checkpoint", run, "--out", out, "--format", "onnx")
+    assert status == 0, err
+    assert f"wrote {out}/depth.onnx" in said and "for cpu" not in said
+    summary = json.loads((out / "export.json").read_text())
+    assert summary["format"] == "onnx" and summary["platforms"] is None and summary["convolutions"] == "xla"
+    model, params, _, _ = load_trained(run, conv_impl="xla")
+    h, w = LEARNED.height, LEARNED.width
+    rng = np.random.default_rng(3)
+    images, labels = rng.random((1, h, w, 3), np.float32), rng.integers(0, 19, (1, h, w)).astype(np.int32)
+    snippets = rng.random((1, 3, h, w, 3), np.float32)
+    (depth,) = ort.InferenceSession(str(out / "depth.onnx")).run(None, {"images": images, "semantics": labels})
+    (T,) = ort.InferenceSession(str(out / "pose.onnx")).run(None, {"snippets": snippets})
+    np.testing.assert_allclose(depth, model.jitted_depth(params, images, labels), rtol=1e-4)
+    np.testing.assert_allclose(T, model.jitted_pose(params, snippets), rtol=1e-4, atol=1e-6)

@@ -19,7 +19,7 @@ from sdjax.config import load_config, override
 from sdjax.errors import ArgumentError
 from sdjax.losses import native
 from sdjax.models import export as E
-from sdjax.models import init_model, onednn
+from sdjax.models import PoseNetConfig, init_model, onednn
 from sdjax.models.layers import resolve_impl
 from sdjax.train import create, make_optimizer, make_train_step
 from tests.models.nets import TINY_DEPTH, TINY_POSE
@@ -137,3 +137,32 @@ def test_bad_arguments_are_named(portable, kwargs, message):
     args = {"height": H, "width": W, "batch": B, **kwargs}
     with pytest.raises(ArgumentError, match=re.escape(message)):
         E.export_pose(model, params, **args)
+
+
+def test_onnx_files_run_in_onnxruntime_as_the_model_does():
+    ort = pytest.importorskip("onnxruntime")
+    pytest.importorskip("jax2onnx")
+    # A pose head that is not zero at the start, so that the poses are not the identity.
+    model, params = init_model(TINY_DEPTH, PoseNetConfig(width=0.125, zero_init=False), conv_impl="xla")
+    rng = np.random.default_rng(2)
+    images = rng.random((B, H, W, 3), np.float32)
+    semantics = rng.integers(0, 19, (B, H, W)).astype(np.int32)
+    snippets = rng.random((B, 3, H, W, 3), np.float32)
+    depth = ort.InferenceSession(E.onnx_depth(model, params, height=H, width=W, batch=B))
+    pose = ort.InferenceSession(E.onnx_pose(model, params, height=H, width=W, batch=B))
+    assert [i.name for i in depth.get_inputs()] == ["images", "semantics"] and depth.get_outputs()[0].name == "depth"
+    (d,) = depth.run(None, {"images": images, "semantics": semantics})
+    (T,) = pose.run(None, {"snippets": snippets})
+    # Measured: depth within 1e-5 relative (ONNX Runtime's own convolutions and sums).
+    np.testing.assert_allclose(d, model.jitted_depth(params, images, semantics), rtol=1e-4)
+    want = np.asarray(model.jitted_pose(params, snippets))
+    assert np.abs(want[..., :3, 3]).max() > 1e-3  # the poses move
+    np.testing.assert_allclose(T, want, rtol=1e-4, atol=1e-6)
+
+
+def test_what_onnx_cannot_express_is_named():
+    pytest.importorskip("jax2onnx")
+    shrink = lambda x: jax.image.resize(x, (1, 2, 2, 1), method="linear")  # noqa: E731 antialiased: no ONNX op
+    with pytest.raises(ArgumentError, match=r"format=onnx: jax2onnx cannot translate the shrink network: .*antialias"):
+        E.to_onnx_bytes(shrink, [jax.ShapeDtypeStruct((1, 4, 4, 1), jnp.float32)], name="shrink", input_names=["x"],
+                        output_names=["y"])
