@@ -53,6 +53,11 @@ def test_errors_name_the_flag_and_nothing_foreign_is_replaced(exported, sdjax_cl
     assert (mine / "depth.stablehlo").read_text() == "someone else's"
     status, _, err = sdjax_cli("export", "--checkpoint", run, "--out", tmp_path / "o", "--platforms", "gpu")
     assert status == 2 and "invalid choice: 'gpu'" in err
+    for fmt in ("stablehlo", "onnx"):  # a shape no program can take
+        status, _, err = sdjax_cli("export", "--checkpoint", run, "--out", tmp_path / "o", "--format", fmt,
+                                   "--height", "0")
+        assert status == 2 and "--height" in err and "0" in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_the_onnx_files_run_what_the_model_predicts(exported, sdjax_cli, tmp_path):
