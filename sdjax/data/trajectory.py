@@ -17,6 +17,9 @@ from sdjax.data.errors import DataError, read_text
 from sdjax.errors import ArgumentError
 from sdjax.geometry.se3 import _matrix_to_quaternion
 
+__all__ = ["ROTATION_TOLERANCE", "read_matched", "read_poses", "read_trajectory", "read_tum", "trajectory_format",
+           "write_kitti", "write_tum"]
+
 #: How far from orthonormal a pose file's rotation may be (KITTI's files print 6 digits).
 ROTATION_TOLERANCE = 1e-3
 

@@ -121,9 +121,9 @@ def evaluate_depth(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth
       dynamic: optional ``N`` boolean maps of moving-object pixels.
 
     Returns:
-      ``{"abs_rel": ..., ..., "a3": ..., "images": N, "scale_ratio_median",
-      "scale_ratio_std", "per_class": {class: metrics + pixels}, "dynamic": metrics +
-      pixels}`` (the last two only when given and present).
+      A dict of ``abs_rel`` ... ``a3``, ``images`` (N), ``scale_ratio_median`` and
+      ``scale_ratio_std``, and, when given and present, ``per_class`` (class name ->
+      metrics and pixels) and ``dynamic`` (metrics and pixels).
     """
     if scaling not in SCALINGS:
         raise ValueError(f"evaluate_depth: scaling must be one of {SCALINGS}, got {scaling!r}")

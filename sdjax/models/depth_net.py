@@ -161,13 +161,10 @@ class DepthNet(nnx.Module):
         function to float rounding, with the same parameters: how the network runs, not
         what it is.
 
-    Args (call):
-      image: ``[B, H, W, 3]`` RGB in [0, 1].
-      semantics: ``[B, H, W, C]`` one-hot labels (ignored, and may be None, without the
-        semantic encoder).
-
-    Returns:
-      list of 4 ``[B, h_s, w_s]`` disparities (scale ``s`` = 1/2^s of the input).
+    The call ``net(image, semantics)`` takes ``image``, ``[B, H, W, 3]`` RGB in [0, 1], and
+    ``semantics``, ``[B, H, W, C]`` one-hot labels (ignored, and may be None, without the
+    semantic encoder), and returns a list of 4 ``[B, h_s, w_s]`` disparities (scale ``s`` =
+    1/2^s of the input).
     """
 
     def __init__(self, config: DepthNetConfig = DepthNetConfig(), *, conv_impl: str = "auto", rngs: nnx.Rngs):
@@ -237,4 +234,5 @@ class DepthNet(nnx.Module):
 
 
 def count_params(module: nnx.Module) -> int:
+    """The number of trainable parameters (``nnx.Param`` entries) of a network."""
     return sum(x.size for x in jax.tree.leaves(nnx.state(module, nnx.Param)))
