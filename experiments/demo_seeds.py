@@ -73,22 +73,28 @@ def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool
 
 def table(rows: dict[int, dict], base: dict) -> tuple[str, dict]:
     """The markdown table and its numbers."""
-    names = [name for name, *_ in COLUMNS]
     values = {name: [_get(r[source], path) for r in rows.values()] for name, source, path, _ in COLUMNS}
     baseline = {name: _get(base[source], path) for name, source, path, _ in COLUMNS}
     beats = {name: sum((v < baseline[name]) if lower else (v > baseline[name]) for v in values[name])
              for name, _, _, lower in COLUMNS}
+    numbers = {"values": values, "baseline": baseline, "beats": beats, "seeds": list(rows)}
+    return render(numbers), numbers
+
+
+def render(numbers: dict) -> str:
+    """``seeds.json``'s numbers as the markdown table (the README's is checked against it)."""
+    names, values, seeds = [name for name, *_ in COLUMNS], numbers["values"], numbers["seeds"]
 
     def row(label, cells):
         return f"| {label} | " + " | ".join(cells) + " |"
 
     lines = [row("seed", names), "|" + "---|" * (len(COLUMNS) + 1)]
-    lines += [row(seed, (f"{values[n][i]:.4g}" for n in names)) for i, seed in enumerate(rows)]
+    lines += [row(seed, (f"{values[n][i]:.4g}" for n in names)) for i, seed in enumerate(seeds)]
     lines.append(row("mean ± std", (f"{np.mean(values[n]):.4g} ± "
-                                    f"{np.std(values[n], ddof=1) if len(rows) > 1 else 0:.2g}" for n in names)))
-    lines.append(row("baseline (constant depth / Mean Odom.)", (f"{baseline[n]:.4g}" for n in names)))
-    lines.append(row("seeds better than the baseline", (f"{beats[n]}/{len(rows)}" for n in names)))
-    return "\n".join(lines), {"values": values, "baseline": baseline, "beats": beats, "seeds": list(rows)}
+                                    f"{np.std(values[n], ddof=1) if len(seeds) > 1 else 0:.2g}" for n in names)))
+    lines.append(row("baseline (constant depth / Mean Odom.)", (f"{numbers['baseline'][n]:.4g}" for n in names)))
+    lines.append(row("seeds better than the baseline", (f"{numbers['beats'][n]}/{len(seeds)}" for n in names)))
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:

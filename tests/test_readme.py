@@ -25,3 +25,20 @@ def test_the_python_example_runs(trained_tiny, capsys):
     constant = evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none")["abs_rel"]
     print(f"the example's abs_rel {float(abs_rel):.4f}, constant depth {constant:.4f}")
     assert float(abs_rel) < 0.9 * constant
+
+
+def test_the_seeds_table_is_the_one_its_results_file_gives():
+    """README's main-job table is ``experiments/demo_seeds.py``'s rendering of
+    ``docs/results/seeds.json`` (the file the command writes), cell for cell."""
+    import json
+
+    from tests.experiments.scripts import load_script
+
+    text = README.read_text()
+    start = text.index("<!-- seeds-table: docs/results/seeds.json -->\n") + len("<!-- seeds-table: docs/results/seeds.json -->\n")
+    table = text[start:text.index("\n<!-- /seeds-table -->")]
+    numbers = json.loads((README.parent / "docs" / "results" / "seeds.json").read_text())
+    assert table == load_script("demo_seeds").render(numbers)
+    # The prose beside it states the file's gain over the constant depth.
+    gain = 1 - np.mean(numbers["values"]["abs_rel"]) / numbers["baseline"]["abs_rel"]
+    assert f"Depth is learned on every seed ({100 * gain:.0f} % below" in text
