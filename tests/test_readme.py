@@ -42,3 +42,28 @@ def test_the_seeds_table_is_the_one_its_results_file_gives():
     # The prose beside it states the file's gain over the constant depth.
     gain = 1 - np.mean(numbers["values"]["abs_rel"]) / numbers["baseline"]["abs_rel"]
     assert f"Depth is learned on every seed ({100 * gain:.0f} % below" in text
+
+
+def test_the_real_clip_table_is_the_one_its_results_files_give():
+    """README's real-clip table is ``experiments/real_clips.py --publish``'s
+    ``docs/real_clips/real_clips.md``, and each cell's mean and seed count are those of
+    ``real_clips.json`` beside it."""
+    import json
+
+    text = README.read_text()
+    start = text.index("<!-- real-clips-table -->\n") + len("<!-- real-clips-table -->\n")
+    table = text[start:text.index("<!-- /real-clips-table -->")].strip()
+    folder = README.parent / "docs" / "real_clips"
+    assert table == (folder / "real_clips.md").read_text().strip()
+    numbers = json.loads((folder / "real_clips.json").read_text())
+    lines = {line.split(" | ")[0].lstrip("| "): line for line in table.splitlines()}
+    labels = {"sim": "sim-to-real (synthetic only)", "scratch_drive_0009": "fit to drive_0009, from scratch",
+              "fromsim_drive_0009": "fit to drive_0009, from sim-to-real",
+              "scratch_odometry_04": "fit to odometry_04, from scratch",
+              "fromsim_odometry_04": "fit to odometry_04, from sim-to-real"}
+    assert sorted(numbers["rows"]) == sorted(labels)
+    for key, label in labels.items():
+        cells = lines[label].strip("| ").split(" | ")[2:]
+        for cell, (column, stats) in zip(cells, (kv for kv in numbers["rows"][key].items() if "/" in kv[0])):
+            assert cell.startswith(f"{stats['mean']:.3f} ± {stats['std']:.3f}, {stats['better']}/{stats['n']}"), \
+                (label, column, cell)
