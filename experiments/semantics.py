@@ -136,7 +136,8 @@ def main(argv=None) -> int:
     md, numbers = table(runs, json.loads(first.read_text()))  # the same for every run (fixed drives)
     steps = args.steps or 1200
     header = (f"The main job (synthetic_small, {steps} steps) per row and seed; depth on its held-out drives (median "
-              f"scaling), pose on its held-out drive; {platform.machine()}, this invocation {wall / 60:.1f} min")
+              f"scaling), pose on its held-out drive; {platform.machine()}, this invocation {wall / 60:.1f} min (a finished "
+              "run is read, not trained again)")
     (args.workdir / "semantics.md").write_text(header + "\n\n" + md + "\n")
     (args.workdir / "semantics.json").write_text(json.dumps({"steps": steps, "wall_s": wall, **numbers}, indent=2))
     print(header + "\n\n" + md)
