@@ -19,7 +19,7 @@ from plyfile import PlyData, PlyElement
 from sdjax import geometry as G
 from sdjax.errors import ArgumentError
 
-__all__ = ["KITTI_FX_PER_WIDTH", "default_intrinsics", "point_cloud", "read_ply", "write_ply"]
+__all__ = ["KITTI_FX_PER_WIDTH", "check_intrinsics", "default_intrinsics", "point_cloud", "read_ply", "write_ply"]
 
 #: The default focal length per image width: KITTI's (monodepth2's normalised K, fx = 0.58 W,
 #: a horizontal field of view of about 81 degrees).
@@ -34,16 +34,24 @@ def default_intrinsics(height: int, width: int) -> np.ndarray:
     return np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
 
 
+def check_intrinsics(K, *, name: str = "K") -> np.ndarray:
+    """``K`` as a float64 ``[3, 3]`` pinhole matrix with finite entries and positive focal
+    lengths, or an ``ArgumentError`` naming the argument ``name``."""
+    K = np.asarray(K, np.float64)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ArgumentError(f"{{{name}}}: expected a [3, 3] pinhole matrix with positive focal lengths",
+                            **{name: K.tolist()})
+    return K
+
+
 def point_cloud(depth: np.ndarray, image: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``[H, W]`` depth, ``[H, W, 3]`` RGB (float in [0, 1] or uint8) and ``[3, 3]`` K of
     that image -> ``points [H * W, 3]`` float32 (camera frame, row-major pixel order) and
     ``colours [H * W, 3]`` uint8. Pixels whose depth is not positive and finite are left out."""
-    depth, image, K = np.asarray(depth), np.asarray(image), np.asarray(K, np.float64)
+    depth, image, K = np.asarray(depth), np.asarray(image), check_intrinsics(K)
     if depth.ndim != 2 or image.shape != (*depth.shape, 3):
         raise ArgumentError(f"{{image}}: expected [H, W, 3] matching depth {list(depth.shape)}, got "
                             f"{list(image.shape)}", image="image")
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise ArgumentError("{K}: expected a [3, 3] pinhole matrix with positive focal lengths", K=K.tolist())
     points = np.asarray(G.backproject(depth.astype(np.float32), K.astype(np.float32))).reshape(-1, 3)
     colours = image if image.dtype == np.uint8 else (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
     keep = (np.isfinite(depth) & (depth > 0)).reshape(-1)

@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Sequence
 
 import jax
-import jax.numpy as jnp
 
 from sdjax.errors import ArgumentError
-from sdjax.models.export import PLATFORMS, export_depth, export_pose, onnx_depth, onnx_pose, portable_impl
+from sdjax.models.export import (PLATFORMS, export_depth, export_pose, inference_program, onnx_depth, onnx_pose,
+                                 portable_impl)
 from sdjax.outputs import Outputs
 from sdjax.train.checkpoint import load_trained
 
@@ -53,12 +53,10 @@ def export_model(checkpoint, out, *, format: str = "stablehlo", height: int | No
         load = "jax.export.deserialize(open(path, 'rb').read()).call(*inputs)"
     else:
         blobs = (onnx_depth(model, params, **size), onnx_pose(model, params, **size))
-        semantic = model.depth_config.semantic_encoder
-        images = jax.ShapeDtypeStruct((batch, height, width, 3), jnp.float32)
-        signature = {"depth": ((images, *([jax.ShapeDtypeStruct((batch, height, width), jnp.int32)] if semantic else [])),
-                               (jax.ShapeDtypeStruct((batch, height, width), jnp.float32),)),
-                     "pose": ((jax.ShapeDtypeStruct((batch, 3, height, width, 3), jnp.float32),),
-                              (jax.ShapeDtypeStruct((batch, 2, 4, 4), jnp.float32),))}
+        signature = {}
+        for network in ("depth", "pose"):
+            fn, args, _, _ = inference_program(model, params, network, **size)
+            signature[network] = (args, (jax.eval_shape(fn, *args),))
         load = "onnxruntime.InferenceSession(path).run(None, {'images': ..., 'semantics': ...})"
     summary = {
         "checkpoint": str(Path(checkpoint).resolve()), "step": int(step), "format": format,

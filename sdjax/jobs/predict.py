@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 
 from sdjax.data.errors import DataError
 from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
-from sdjax.data.pointcloud import default_intrinsics, point_cloud, write_ply
+from sdjax.data.pointcloud import check_intrinsics, default_intrinsics, point_cloud, write_ply
 from sdjax.data.trajectory import write_kitti, write_tum
 from sdjax.errors import ArgumentError
 from sdjax.outputs import Outputs
@@ -149,10 +149,7 @@ def predict_files(checkpoint, inputs, out, *, semantics=None, batch_size: int = 
         if not pointcloud:
             raise ArgumentError("{intrinsics:name}: used only for point clouds; add --pointcloud or drop them",
                                 intrinsics=None)
-        intrinsics = np.asarray(intrinsics, np.float64)
-        if intrinsics.shape != (3, 3) or not np.all(np.isfinite(intrinsics)) or min(intrinsics[0, 0], intrinsics[1, 1]) <= 0:
-            raise ArgumentError("{intrinsics}: expected a [3, 3] pinhole matrix with positive focal lengths",
-                                intrinsics=intrinsics.tolist())
+        intrinsics = check_intrinsics(intrinsics, name="intrinsics")  # before anything is computed
     # Never into an input folder (a folder given or one inside it, the folder of an image or
     # video given, the semantic maps): outputs there would be read back as inputs, or replace them.
     outputs = Outputs(out, arg="out", command="predict", force=force, inputs=[*inputs, semantics])

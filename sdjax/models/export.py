@@ -20,8 +20,8 @@ import jax.numpy as jnp
 from sdjax.errors import ArgumentError
 from sdjax.models.model import Model, predict_disparities, predict_poses
 
-__all__ = ["PLATFORMS", "custom_call_targets", "export_depth", "export_pose", "onnx_depth", "onnx_pose", "portable_impl",
-           "sdjax_targets"]
+__all__ = ["PLATFORMS", "custom_call_targets", "export_depth", "export_pose", "inference_program", "onnx_depth",
+           "onnx_pose", "portable_impl", "sdjax_targets"]
 
 #: The platforms ``jax.export`` lowers for.
 PLATFORMS = ("cpu", "cuda", "rocm", "tpu")
@@ -49,42 +49,47 @@ def sdjax_targets(exported: jax.export.Exported) -> set[str]:
     return {t for t in custom_call_targets(exported) if t.startswith(SDJAX_TARGET_PREFIX)}
 
 
+def inference_program(model: Model, params, network: str, *, height: int, width: int, batch: int = 1):
+    """``(fn, args, input_names, output_names)`` of one network's inference at one size:
+    ``"depth"``: ``(images [batch, height, width, 3] float32 in [0, 1], semantics [batch,
+    height, width] int32 trainIds) -> depth [batch, height, width]`` (the finest scale, the
+    network's own scale; an RGB-only network takes the images alone); ``"pose"``:
+    ``(snippets [batch, 3, height, width, 3] float32, frames t-1, t, t+1) -> T_src_tgt
+    [batch, 2, 4, 4]`` (``T_0_1``, ``T_2_1``). ``args`` are shapes and dtypes; the
+    parameters are closed over (constants of an exported program)."""
+    _check_size(height=height, width=width, batch=batch)
+    if network == "pose":
+        snippets = jax.ShapeDtypeStruct((batch, 3, height, width, 3), jnp.float32)
+        return (lambda snippets: predict_poses(model, params, snippets)), (snippets,), ["snippets"], ["T_src_tgt"]
+    if network != "depth":
+        raise ArgumentError("{network}: expected 'depth' or 'pose'", network=network)
+    images = jax.ShapeDtypeStruct((batch, height, width, 3), jnp.float32)
+    if model.depth_config.semantic_encoder:
+        def depth(images, semantics):
+            return 1.0 / predict_disparities(model, params, images, semantics)[0]
+        return depth, (images, jax.ShapeDtypeStruct((batch, height, width), jnp.int32)), ["images", "semantics"], ["depth"]
+
+    def depth(images):
+        return 1.0 / predict_disparities(model, params, images, None)[0]
+    return depth, (images,), ["images"], ["depth"]
+
+
 def export_depth(model: Model, params, *, height: int, width: int, batch: int = 1,
                  platforms: Sequence[str] = ("cpu",)) -> jax.export.Exported:
-    """The depth network as ``(images [batch, height, width, 3] float32 in [0, 1],
-    semantics [batch, height, width] int32 trainIds) -> depth [batch, height, width]``
-    (the finest scale, the network's own scale: median-scale it against ground truth as
-    ``eval depth`` does); an RGB-only network takes the images alone. The parameters are
-    constants of the program.
+    """The depth network (``inference_program``'s ``"depth"``) through ``jax.export``.
 
     Raises ``ArgumentError`` for a size or platform that cannot be exported and when the
     lowered program calls one of sdjax's CPU-only kernels (build the model with
     ``portable_impl(platforms)``'s convolutions, e.g. ``load_trained(..., conv_impl=...)``).
     """
-    platforms = _check_platforms(platforms)
-    _check_size(height=height, width=width, batch=batch)
-    images = jax.ShapeDtypeStruct((batch, height, width, 3), jnp.float32)
-    if model.depth_config.semantic_encoder:
-        def depth(images, semantics):
-            return 1.0 / predict_disparities(model, params, images, semantics)[0]
-        args = (images, jax.ShapeDtypeStruct((batch, height, width), jnp.int32))
-    else:
-        def depth(images):
-            return 1.0 / predict_disparities(model, params, images, None)[0]
-        args = (images,)
-    return _export(depth, platforms, args, "depth")
+    return _export(model, params, "depth", platforms, height=height, width=width, batch=batch)
 
 
 def export_pose(model: Model, params, *, height: int, width: int, batch: int = 1,
                 platforms: Sequence[str] = ("cpu",)) -> jax.export.Exported:
-    """The pose network as ``(snippets [batch, 3, height, width, 3] float32 in [0, 1],
-    frames t-1, t, t+1) -> T_src_tgt [batch, 2, 4, 4]`` (``T_0_1``, ``T_2_1``: target-to-
-    source transforms, the network's own scale). The parameters are constants of the
-    program; errors as ``export_depth``'s."""
-    platforms = _check_platforms(platforms)
-    _check_size(height=height, width=width, batch=batch)
-    snippets = jax.ShapeDtypeStruct((batch, 3, height, width, 3), jnp.float32)
-    return _export(lambda s: predict_poses(model, params, s), platforms, (snippets,), "pose")
+    """The pose network (``inference_program``'s ``"pose"``) through ``jax.export``;
+    errors as ``export_depth``'s."""
+    return _export(model, params, "pose", platforms, height=height, width=width, batch=batch)
 
 
 def onnx_depth(model: Model, params, *, height: int, width: int, batch: int = 1) -> bytes:
@@ -92,25 +97,14 @@ def onnx_depth(model: Model, params, *, height: int, width: int, batch: int = 1)
     inputs named ``images`` (and ``semantics``), its output ``depth``; the serialized bytes.
     Build the model with ``portable_impl``'s convolutions (``"xla"`` gives ONNX ``Conv``s).
     A layer ONNX cannot express is an ``ArgumentError`` naming it."""
-    _check_size(height=height, width=width, batch=batch)
-    images = jax.ShapeDtypeStruct((batch, height, width, 3), jnp.float32)
-    if model.depth_config.semantic_encoder:
-        def depth(images, semantics):
-            return 1.0 / predict_disparities(model, params, images, semantics)[0]
-        args, names = (images, jax.ShapeDtypeStruct((batch, height, width), jnp.int32)), ["images", "semantics"]
-    else:
-        def depth(images):
-            return 1.0 / predict_disparities(model, params, images, None)[0]
-        args, names = (images,), ["images"]
-    return to_onnx_bytes(depth, args, name="depth", input_names=names, output_names=["depth"])
+    fn, args, inputs, outputs = inference_program(model, params, "depth", height=height, width=width, batch=batch)
+    return to_onnx_bytes(fn, args, name="depth", input_names=inputs, output_names=outputs)
 
 
 def onnx_pose(model: Model, params, *, height: int, width: int, batch: int = 1) -> bytes:
     """``export_pose``'s function as an ONNX model: input ``snippets``, output ``T_src_tgt``."""
-    _check_size(height=height, width=width, batch=batch)
-    snippets = jax.ShapeDtypeStruct((batch, 3, height, width, 3), jnp.float32)
-    return to_onnx_bytes(lambda s: predict_poses(model, params, s), (snippets,), name="pose", input_names=["snippets"],
-                         output_names=["T_src_tgt"])
+    fn, args, inputs, outputs = inference_program(model, params, "pose", height=height, width=width, batch=batch)
+    return to_onnx_bytes(fn, args, name="pose", input_names=inputs, output_names=outputs)
 
 
 def to_onnx_bytes(fn, args, *, name: str, input_names: Sequence[str], output_names: Sequence[str]) -> bytes:
@@ -143,8 +137,10 @@ def _check_size(**sizes: int) -> None:
             raise ArgumentError(f"{{{name}}}: expected a positive integer, got {value!r}", **{name: value})
 
 
-def _export(fn, platforms: tuple[str, ...], args, what: str) -> jax.export.Exported:
-    """``jax.export`` of ``fn`` at ``args``; a program calling sdjax's kernels is named."""
+def _export(model: Model, params, what: str, platforms: Sequence[str], **size: int) -> jax.export.Exported:
+    """``jax.export`` of ``inference_program(what)``; a program calling sdjax's kernels is named."""
+    platforms = _check_platforms(platforms)
+    fn, args, _, _ = inference_program(model, params, what, **size)
     try:
         exported = jax.export.export(jax.jit(fn), platforms=platforms)(*args)
     except ValueError as e:  # jax.export refuses custom calls without a compatibility guarantee
