@@ -15,7 +15,7 @@ NOTEBOOKS = ("explore_losses.ipynb", "train_and_inspect.ipynb")
 (Path(__file__).parent / "notebooks").mkdir(exist_ok=True)
 for name in NOTEBOOKS:
     shutil.copyfile(ROOT / "notebooks" / name, Path(__file__).parent / "notebooks" / name)
-exclude_patterns = ["_build", "real_clips/*.md", "results/*.md"]  # tables the README and pages include
+exclude_patterns = ["_build", "real_clips/*.md", "results/*.md", "results/*/*.md"]  # tables the README and pages include
 myst_heading_anchors = 3
 html_theme = "sphinx_book_theme"
 html_title = "sdjax"

@@ -182,6 +182,23 @@ def bench(cfg, batch: int, steps: int, infer_runs: int, peak: float) -> dict:
             "peak_memory_mb": peak_mb, "onednn_calls": onednn_calls, **onednn_s}
 
 
+def markdown(runs: list[dict]) -> str:
+    """The table of one or more runs' ``--json`` files: a row per run and batch size, named
+    by the convolutions that ran (the docs' tables are checked against this)."""
+    lines = ["| convolutions | batch | compile (s) | step (s) | snippets/s | GFLOP/step | GFLOP/s | of peak | "
+             "depth infer (ms) | pose infer (ms) | peak memory (MB) | page faults/step | "
+             "oneDNN in step: run / lock wait (s), share |", "|---" * 13 + "|"]
+    for run in runs:
+        for r in run["results"]:
+            kernels = (f"{r['onednn_run_s_per_step']:.2f} / {r['onednn_wait_s_per_step']:.2f}, "
+                       f"{100 * r['onednn_share_of_step']:.0f}%" if "onednn_run_s_per_step" in r else "-")
+            lines.append(f"| `{run['conv_impl']}` | {r['batch']} | {r['compile_s']:.1f} | {r['step_median_s']:.3f} | "
+                         f"{r['snippets_per_s']:.2f} | {r['gflop_per_step']:.0f} | {r['gflops']:.0f} | "
+                         f"{100 * r['peak_fraction']:.1f}% | {r['infer_median_ms']:.1f} | {r['pose_median_ms']:.1f} | "
+                         f"{r['peak_memory_mb']:.0f} | {r['page_faults_per_step']} | {kernels} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", default="kitti_eigen", help="config name or file (default: kitti_eigen)")
@@ -209,20 +226,13 @@ def main() -> None:
     print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s; "
           f"convolutions: {describe_impl(cfg.runtime.conv_impl)} (conv_impl={cfg.runtime.conv_impl!r}); "
           f"oneDNN kernels in the compiled step: {calls}; L_ss distance: {native.status(cfg.runtime.ss_impl)}; {memory}\n")
-    print("| batch | compile (s) | step (s) | snippets/s | GFLOP/step | GFLOP/s | of peak | depth infer (ms) | "
-          "pose infer (ms) | peak memory (MB) | page faults/step | oneDNN in step: run / lock wait (s), share |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        kernels = (f"{r['onednn_run_s_per_step']:.2f} / {r['onednn_wait_s_per_step']:.2f}, "
-                   f"{100 * r['onednn_share_of_step']:.0f}%" if "onednn_run_s_per_step" in r else "-")
-        print(f"| {r['batch']} | {r['compile_s']:.1f} | {r['step_median_s']:.3f} | {r['snippets_per_s']:.2f} | "
-              f"{r['gflop_per_step']:.0f} | {r['gflops']:.0f} | {100 * r['peak_fraction']:.1f}% | "
-              f"{r['infer_median_ms']:.1f} | {r['pose_median_ms']:.1f} | {r['peak_memory_mb']:.0f} | "
-              f"{r['page_faults_per_step']} | {kernels} |")
+    result = {"device": where, "config": args.config, "set": args.set, "conv_impl": impl, "host_memory": memory,
+              "ss_impl": native.status(cfg.runtime.ss_impl),
+              "peak_gflops": peak, "results": rows}
+    print(markdown([result]))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"device": where, "config": args.config, "set": args.set, "conv_impl": impl,
-                                               "host_memory": memory, "peak_gflops": peak, "results": rows}, indent=2))
+        Path(args.json).write_text(json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":

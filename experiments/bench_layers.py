@@ -89,6 +89,23 @@ def time_layer(layer: dict, impl: str, runs: int) -> dict:
             "dw_ms": _median_ms(dw, x, w, dy, runs=runs)}
 
 
+def markdown(result: dict) -> str:
+    """Every layer's forward / input gradient / weight gradient per implementation, then
+    the totals, from a ``--json`` file (the docs' table is checked against it)."""
+    impls = result.get("impls", list(result["totals"]))
+    lines = ["| layer | input | kernel | stride | " + " | ".join(f"{i}: fwd / dx / dw" for i in impls) + " |",
+             "|---|---|---|---|" + "---|" * len(impls)]
+    for n, r in enumerate(result["layers"]):
+        cells = " | ".join(f"{r[i]['fwd_ms']:.1f} / {r[i]['dx_ms'] if r['needs_dx'] else float('nan'):.1f} / "
+                           f"{r[i]['dw_ms']:.1f}" for i in impls)
+        lines.append(f"| {n} {r['kind']} | {'x'.join(map(str, r['x'][1:]))} | {'x'.join(map(str, r['w']))} | "
+                     f"{r['strides'][0]} | {cells} |")
+    lines.append("| **total** | | | | " + " | ".join(
+        f"**{t['fwd_ms']:.0f} / {t['dx_ms']:.0f} / {t['dw_ms']:.0f} = {t['total_ms']:.0f}**"
+        for t in (result["totals"][i] for i in impls)) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--height", type=int, default=128)
@@ -107,25 +124,18 @@ def main() -> None:
         print(f"{layer['kind']} {layer['x']} -> {layer['w']} s{layer['strides'][0]}: {cells}", flush=True)
     print(f"\n{args.batch} x {args.height} x {args.width}, {jax.devices()[0].device_kind}, jax {jax.__version__}; "
           "milliseconds, forward / input gradient / weight gradient\n")
-    print("| layer | input | kernel | stride | " + " | ".join(f"{i}: fwd / dx / dw" for i in args.impl) + " |")
-    print("|---|---|---|---|" + "---|" * len(args.impl))
-    for n, r in enumerate(rows):
-        cells = " | ".join(f"{r[i]['fwd_ms']:.1f} / {r[i]['dx_ms'] if r['needs_dx'] else float('nan'):.1f} / "
-                           f"{r[i]['dw_ms']:.1f}" for i in args.impl)
-        print(f"| {n} {r['kind']} | {'x'.join(map(str, r['x'][1:]))} | {'x'.join(map(str, r['w']))} | "
-              f"{r['strides'][0]} | {cells} |")
     totals = {}
     for i in args.impl:
         fwd = sum(r[i]["fwd_ms"] for r in rows)
         dx = sum(r[i]["dx_ms"] for r in rows if r["needs_dx"])
         dw = sum(r[i]["dw_ms"] for r in rows)
         totals[i] = {"fwd_ms": fwd, "dx_ms": dx, "dw_ms": dw, "total_ms": fwd + dx + dw}
-    print("| **total** | | | | " + " | ".join(
-        f"**{t['fwd_ms']:.0f} / {t['dx_ms']:.0f} / {t['dw_ms']:.0f} = {t['total_ms']:.0f}**" for t in totals.values()) + " |")
+    result = {"height": args.height, "width": args.width, "batch": args.batch, "impls": args.impl, "layers": rows,
+              "totals": totals}
+    print(markdown(result))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"height": args.height, "width": args.width, "batch": args.batch,
-                                               "layers": rows, "totals": totals}, indent=2, default=str))
+        Path(args.json).write_text(json.dumps(result, indent=2, default=str))
 
 
 if __name__ == "__main__":

@@ -71,6 +71,20 @@ def ssim_rows(height: int, width: int, batch: int, runs: int) -> list[dict]:
     return rows
 
 
+def markdown(runs: list[dict]) -> str:
+    """The objective's table, a column per run's ``--json`` file (named by its ``L_ss``
+    distance), then the first run's SSIM table (the docs' tables are checked against it)."""
+    lines = ["| terms | " + " | ".join(f"`{r['ss_impl']}` `L_ss`: forward / + backward (ms)" for r in runs) + " |",
+             "|---" * (len(runs) + 1) + "|"]
+    for i, row in enumerate(runs[0]["objective"]):
+        cells = (f"{r['objective'][i]['forward_ms']:.0f} / {r['objective'][i]['forward_backward_ms']:.0f}" for r in runs)
+        lines.append(f"| {row['terms']} | " + " | ".join(cells) + " |")
+    ssim = runs[0]["ssim"]
+    lines += ["", f"| SSIM on the step's {ssim[0]['maps']} maps | forward (ms) | forward + backward (ms) |", "|---|---|---|"]
+    lines += [f"| {r['ssim']} | {r['forward_ms']:.0f} | {r['forward_backward_ms']:.0f} |" for r in ssim]
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--height", type=int, default=128)
@@ -88,16 +102,11 @@ def main() -> None:
     ssim = ssim_rows(args.height, args.width, args.batch, args.runs)
     print(f"objective at {args.height}x{args.width}, batch {args.batch}, on {jax.devices()[0].device_kind}; "
           f"L_ss distance: {native.status(args.ss_impl)}:\n")
-    print("| terms | forward (ms) | forward + backward (ms) |\n|---|---|---|")
-    for r in obj:
-        print(f"| {r['terms']} | {r['forward_ms']:.0f} | {r['forward_backward_ms']:.0f} |")
-    print(f"\nSSIM on the step's {ssim[0]['maps']} maps:\n")
-    print("| SSIM | forward (ms) | forward + backward (ms) |\n|---|---|---|")
-    for r in ssim:
-        print(f"| {r['ssim']} | {r['forward_ms']:.0f} | {r['forward_backward_ms']:.0f} |")
+    result = {"args": vars(args), "ss_impl": native.resolve(args.ss_impl), "objective": obj, "ssim": ssim}
+    print(markdown([result]))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"args": vars(args), "objective": obj, "ssim": ssim}, indent=2))
+        Path(args.json).write_text(json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":

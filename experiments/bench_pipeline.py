@@ -39,6 +39,14 @@ def bench(root: Path, *, height: int, width: int, batch: int, workers: int, batc
     return {"workers": workers, "snippets_per_s": direct, "prefetched_snippets_per_s": prefetched}
 
 
+def markdown(result: dict) -> str:
+    """The table of a ``--json`` file (the docs' table is checked against it)."""
+    lines = ["| decoding threads | snippets/s | through the prefetcher |", "|---|---|---|"]
+    lines += [f"| {r['workers']} | {r['snippets_per_s']:.1f} | {r['prefetched_snippets_per_s']:.1f} |"
+              for r in result["results"]]
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", default="runs/bench_pipeline_data", help="where the synthetic KITTI export goes (reused)")
@@ -61,11 +69,8 @@ def main() -> None:
     out = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "source_size": "375x1242 PNG",
            "size": f"{args.height}x{args.width}", "batch": args.batch, "results": rows,
            "step_consumes_snippets_per_s": needs}
-    print(f"| threads | snippets/s | through the prefetcher | ({out['machine']}; 375x1242 PNG -> "
-          f"{args.height}x{args.width}, batch {args.batch})")
-    print("|---|---|---|")
-    for r in rows:
-        print(f"| {r['workers']} | {r['snippets_per_s']:.1f} | {r['prefetched_snippets_per_s']:.1f} |")
+    print(f"{out['machine']}; 375x1242 PNG -> {args.height}x{args.width}, batch {args.batch}")
+    print(markdown(out))
     for s, need in needs.items():
         print(f"a {s} s step consumes {need:.1f} snippets/s: the pipeline delivers {best / need:.1f}x that")
     if args.json:

@@ -37,6 +37,14 @@ def bench(height: int, width: int, frames: int, supersample: int) -> dict:
             "compile_s": compile_s, "frame_median_s": med, "frames_per_s": 1.0 / med}
 
 
+def markdown(result: dict) -> str:
+    """The table of a ``--json`` file (the docs' table is checked against it)."""
+    lines = ["| size | supersample | compile (s) | frame (ms, median) | frames/s |", "|---|---|---|---|---|"]
+    lines += [f"| {r['height']}x{r['width']} | {r['supersample']} | {r['compile_s']:.1f} | "
+              f"{1000 * r['frame_median_s']:.1f} | {r['frames_per_s']:.1f} |" for r in result["results"]]
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--sizes", nargs="+", default=["128x416", "256x832"], help="HxW sizes (default: 128x416 256x832)")
@@ -50,14 +58,11 @@ def main() -> None:
         rows.append(bench(h, w, args.frames, args.supersample))
     machine = f"{platform.processor() or platform.machine()}, {jax.devices()[0].device_kind}, jax {jax.__version__}"
     print(f"machine: {machine}")
-    print("| size | supersample | compile (s) | frame (ms, median) | frames/s |")
-    print("|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['height']}x{r['width']} | {r['supersample']} | {r['compile_s']:.1f} | "
-              f"{1000 * r['frame_median_s']:.1f} | {r['frames_per_s']:.1f} |")
+    result = {"machine": machine, "results": rows}
+    print(markdown(result))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"machine": machine, "results": rows}, indent=2))
+        args.json.write_text(json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":

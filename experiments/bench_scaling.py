@@ -51,6 +51,28 @@ def point(h: int, w: int, batch: int, steps: int, overrides: list[str]) -> dict:
     return {**doc["results"][0], "set": overrides, "device": doc["device"]}
 
 
+def markdown(result: dict) -> list[str]:
+    """The three tables of a ``--json`` file: against batch size, resolution and model size
+    (the docs' tables are checked against them)."""
+    by_batch, by_size, by_model = result["batch"], result["resolution"], result["model"]
+    ref = by_batch[0]["step_median_s"] / by_batch[0]["batch"]
+    batch = [f"| batch at {by_batch[0]['height']}x{by_batch[0]['width']} | step (s) | snippets/s | "
+             "cost per snippet | peak memory (MB) |", "|---|---|---|---|---|"]
+    batch += [f"| {r['batch']} | {r['step_median_s']:.2f} | {r['snippets_per_s']:.2f} | "
+              f"{r['step_median_s'] / r['batch'] / ref:.2f} | {r['peak_memory_mb']:.0f} |" for r in by_batch]
+    ref = by_size[0]["step_median_s"] / (by_size[0]["height"] * by_size[0]["width"])
+    size = [f"| size at batch {by_size[0]['batch']} | pixels | step (s) | cost per pixel | depth inference, 1 image (ms) | "
+            "peak memory (MB) |", "|---|---|---|---|---|---|"]
+    size += [f"| {r['height']}x{r['width']} | {r['height'] * r['width']} | {r['step_median_s']:.2f} | "
+             f"{r['step_median_s'] / (r['height'] * r['width']) / ref:.2f} | {r['infer_median_ms']:.0f} | "
+             f"{r['peak_memory_mb']:.0f} |" for r in by_size]
+    model = [f"| model at {by_model[0]['height']}x{by_model[0]['width']}, batch 1 | parameters (M) | compile (s) | "
+             "step (s) |", "|---|---|---|---|"]
+    model += [f"| {', '.join(f'`{o}`' for o in r['set'])} | {r['params'] / 1e6:.2f} | {r['compile_s']:.1f} | "
+              f"{r['step_median_s']:.2f} |" for r in by_model]
+    return ["\n".join(batch), "\n".join(size), "\n".join(model)]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", type=_size, nargs="+", default=[(64, 208), (128, 416), (256, 832)],
@@ -72,31 +94,13 @@ def main() -> None:
     by_model = [point(*base, 1, args.steps, [f"depth.width={x}", f"pose.width={x}"]) for x in args.widths]
     by_model.append(point(*base, 1, args.steps, ["depth.semantic_encoder=false"]))
 
+    result = {"batch": by_batch, "resolution": by_size, "model": by_model}
     print(f"On {by_batch[0]['device']}.\n")
-    print(f"Step time against batch size at {base[0]}x{base[1]}:\n")
-    print("| batch | step (s) | snippets/s | cost per snippet (relative) | peak memory (MB) |")
-    print("|---|---|---|---|---|")
-    ref = by_batch[0]["step_median_s"] / by_batch[0]["batch"]
-    for r in by_batch:
-        print(f"| {r['batch']} | {r['step_median_s']:.2f} | {r['snippets_per_s']:.2f} | "
-              f"{r['step_median_s'] / r['batch'] / ref:.2f} | {r['peak_memory_mb']:.0f} |")
-    print(f"\nStep time against resolution at batch {args.resolution_batch}:\n")
-    print("| size | pixels | step (s) | cost per pixel (relative) | depth inference (ms) | peak memory (MB) |")
-    print("|---|---|---|---|---|---|")
-    ref = by_size[0]["step_median_s"] / (by_size[0]["height"] * by_size[0]["width"])
-    for r in by_size:
-        px = r["height"] * r["width"]
-        print(f"| {r['height']}x{r['width']} | {px} | {r['step_median_s']:.2f} | {r['step_median_s'] / px / ref:.2f} | "
-              f"{r['infer_median_ms']:.0f} | {r['peak_memory_mb']:.0f} |")
-    print(f"\nCompile time against model size at {base[0]}x{base[1]}, batch 1:\n")
-    print("| model | parameters (M) | compile (s) | step (s) |")
-    print("|---|---|---|---|")
-    for r in by_model:
-        name = ", ".join(r["set"])
-        print(f"| {name} | {r['params'] / 1e6:.2f} | {r['compile_s']:.1f} | {r['step_median_s']:.2f} |")
+    for table in markdown(result):
+        print(table + "\n")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"batch": by_batch, "resolution": by_size, "model": by_model}, indent=2))
+        Path(args.json).write_text(json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":

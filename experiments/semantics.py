@@ -69,46 +69,55 @@ def folder(workdir: Path, row: str) -> Path:
 
 
 def table(runs: dict[str, dict[int, dict]], baseline: dict | None = None) -> tuple[str, dict]:
-    """``runs[row][seed]`` -> the markdown tables (mean ± std per row, then ``baseline``'s
-    row where given: the main job's ``baselines.json``; paired differences from
-    ``BASE_ROW``) and their numbers."""
-    heads = [h for h, *_ in COLUMNS]
+    """``runs[row][seed]`` -> the markdown tables (``render``) and their numbers: per row and
+    column the seeds' values, ``baseline``'s row where given (the main job's
+    ``baselines.json``), and per row the paired differences from ``BASE_ROW``."""
     numbers = {row: {h: [value(r, s, p) for r in seeds.values()] for h, s, p, _ in COLUMNS} | {"seeds": list(seeds)}
                for row, seeds in runs.items()}
-    lines = ["| row | seeds | " + " | ".join(heads) + " |", "|---|---|" + "---|" * len(heads)]
+    if baseline is not None:
+        numbers["baseline"] = {h: value(baseline, s, p) for h, s, p, _ in COLUMNS}
+    base = runs.get(BASE_ROW, {})
+    numbers["differences"] = {}
     for row, seeds in runs.items():
+        paired = [s for s in seeds if s in base and row != BASE_ROW]
+        if paired:
+            numbers["differences"][row] = {"seeds": paired} | {
+                h: [value(seeds[s], source, path) - value(base[s], source, path) for s in paired]
+                for h, source, path, _ in COLUMNS}
+    return render(numbers), numbers
+
+
+def render(numbers: dict) -> str:
+    """``semantics.json``'s numbers -> the two markdown tables: mean ± std per row (and the
+    baselines' row), then each row's per-seed differences from ``BASE_ROW``."""
+    heads = [h for h, *_ in COLUMNS]
+    rows = [r for r in numbers if r not in ("baseline", "differences", "steps", "wall_s", "train_s")]
+    lines = ["| row | seeds | " + " | ".join(heads) + " |", "|---|---|" + "---|" * len(heads)]
+    for row in rows:
         cells = []
         for h in heads:
-            v = np.array(numbers[row][h])
+            v = np.array(numbers[row][h], dtype=float)
             if np.isnan(v).all():  # a class none of the runs has pixels of
                 cells.append("—")
             else:
                 cells.append(f"{np.mean(v):.4f} ± {np.std(v, ddof=1):.4f}" if len(v) > 1 else f"{v[0]:.4f}")
-        lines.append(f"| {row} | {len(seeds)} | " + " | ".join(cells) + " |")
-    if baseline is not None:
-        numbers["baseline"] = {h: value(baseline, s, p) for h, s, p, _ in COLUMNS}
-        cells = ("—" if np.isnan(v) else f"{v:.4f}" for v in numbers["baseline"].values())
+        lines.append(f"| {row} | {len(numbers[row]['seeds'])} | " + " | ".join(cells) + " |")
+    if "baseline" in numbers:
+        cells = ("—" if np.isnan(v) else f"{v:.4f}" for v in (float(numbers["baseline"][h]) for h in heads))
         lines.append("| constant depth / Mean Odom. | — | " + " | ".join(cells) + " |")
-    base = runs.get(BASE_ROW, {})
     diff = [f"| row - {BASE_ROW} | " + " | ".join(heads) + " |", "|---|" + "---|" * len(heads)]
-    numbers["differences"] = {}
-    for row, seeds in runs.items():
-        paired = [s for s in seeds if s in base and row != BASE_ROW]
-        if not paired:
-            continue
-        cells, numbers["differences"][row] = [], {"seeds": paired}
-        for h, source, path, lower in COLUMNS:
-            d = np.array([value(seeds[s], source, path) - value(base[s], source, path) for s in paired])
-            better = int(np.sum(d < 0 if lower else d > 0))
-            numbers["differences"][row][h] = d.tolist()
+    for row, d_row in numbers.get("differences", {}).items():
+        cells = []
+        for h, _, _, lower in COLUMNS:
+            d = np.array(d_row[h], dtype=float)
             if np.isnan(d).all():
                 cells.append("—")
                 continue
+            better = int(np.sum(d < 0 if lower else d > 0))
             cells.append(f"{np.mean(d):+.4f} ({', '.join(f'{x:+.4f}' for x in d)}; {better}/{len(d)} better)")
         diff.append(f"| {row} | " + " | ".join(cells) + " |")
-    md = "\n".join(lines) + f"\n\nPer seed, each row minus `{BASE_ROW}` (same seed = same initialisation and data " \
-         "order; lower is better but for a1):\n\n" + "\n".join(diff)
-    return md, numbers
+    return "\n".join(lines) + f"\n\nPer seed, each row minus `{BASE_ROW}` (same seed = same initialisation and data " \
+        "order; lower is better but for a1):\n\n" + "\n".join(diff)
 
 
 def main(argv=None) -> int:

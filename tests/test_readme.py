@@ -27,34 +27,28 @@ def test_the_python_example_runs(trained_tiny, capsys):
     assert float(abs_rel) < 0.9 * constant
 
 
-def test_the_seeds_table_is_the_one_its_results_file_gives():
-    """README's main-job table is ``experiments/demo_seeds.py``'s rendering of
-    ``docs/results/seeds.json`` (the file the command writes), cell for cell."""
+def test_the_prose_states_the_seeds_file_gain():
+    """The sentence under the main job's table (the table itself: ``tests/test_tables.py``)."""
     import json
 
-    from tests.experiments.scripts import load_script
-
-    text = README.read_text()
-    start = text.index("<!-- seeds-table: docs/results/seeds.json -->\n") + len("<!-- seeds-table: docs/results/seeds.json -->\n")
-    table = text[start:text.index("\n<!-- /seeds-table -->")]
     numbers = json.loads((README.parent / "docs" / "results" / "seeds.json").read_text())
-    assert table == load_script("demo_seeds").render(numbers)
-    # The prose beside it states the file's gain over the constant depth.
     gain = 1 - np.mean(numbers["values"]["abs_rel"]) / numbers["baseline"]["abs_rel"]
-    assert f"Depth is learned on every seed ({100 * gain:.0f} % below" in text
+    assert f"Depth is learned on every seed ({100 * gain:.0f} % below" in README.read_text()
 
 
 def test_the_real_clip_table_is_the_one_its_results_files_give():
     """README's real-clip table is ``experiments/real_clips.py --publish``'s
-    ``docs/real_clips/real_clips.md``, and each cell's mean and seed count are those of
-    ``real_clips.json`` beside it."""
+    ``docs/real_clips/real_clips.md`` (``tests/test_tables.py``), its training line is that
+    file's, and each cell's mean and seed count are those of ``real_clips.json`` beside it."""
     import json
 
+    from tests.test_tables import tables
+
     text = README.read_text()
-    start = text.index("<!-- real-clips-table -->\n") + len("<!-- real-clips-table -->\n")
-    table = text[start:text.index("<!-- /real-clips-table -->")].strip()
+    (table,) = [t for _, name, t in tables(text) if name == "real-clips"]
     folder = README.parent / "docs" / "real_clips"
-    assert table == (folder / "real_clips.md").read_text().strip()
+    training = next(line for line in (folder / "real_clips.md").read_text().splitlines() if line.startswith("Training:"))
+    assert training in text
     numbers = json.loads((folder / "real_clips.json").read_text())
     lines = {line.split(" | ")[0].lstrip("| "): line for line in table.splitlines()}
     labels = {"sim": "sim-to-real (synthetic only)", "scratch_drive_0009": "fit to drive_0009, from scratch",

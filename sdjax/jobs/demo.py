@@ -123,10 +123,29 @@ def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
     return workdir / "report.md"
 
 
+def report_tables(depth: dict, pose: dict, base: dict) -> dict[str, str]:
+    """The report's markdown tables from the main job's results files (``eval_depth.json``,
+    ``eval_pose.json``, ``baselines.json``): ``"depth"``, ``"moving objects"`` and ``"per
+    class"`` (where the results have them) and ``"pose"``; the docs' copies are checked
+    against these."""
+    constant, mean_odom = base["depth"], base["pose"]
+    tables = {"depth": D.format_table({"sdjax": depth, "constant depth (baseline)": constant})}
+    if "dynamic" in depth:
+        tables["moving objects"] = D.format_table({"sdjax": depth["dynamic"],
+                                                   "constant depth (baseline)": constant["dynamic"]})
+    if depth.get("per_class"):
+        tables["per class"] = D.format_table(dict(sorted(depth["per_class"].items(),
+                                                         key=lambda kv: -kv[1]["pixels"])[:8]))
+    seq = next(iter(pose["sequences"].values()))
+    tables["pose"] = P.format_table({"sdjax": seq, "Mean Odom. (baseline)": mean_odom})
+    return tables
+
+
 def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth_drives, depth_frames, pose_frames,
             curve, workdir) -> str:
     rel = lambda p: Path(p).resolve().relative_to(workdir.resolve()).as_posix()  # noqa: E731
     seq = next(iter(pose["sequences"].values()))
+    tables = report_tables(depth, pose, {"depth": constant, "pose": mean_odom})
     lines = [
         "# sdjax: training and evaluation on the synthetic world", "",
         f"Config: {config.height}x{config.width}, batch {config.batch_size}, {config.steps} steps, lr {config.lr}, "
@@ -138,7 +157,7 @@ def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth
         "## Depth", "",
         f"{depth['images']} frames of {depth_drives} held-out drives, dense exact ground truth, per-image median "
         "scaling, depth in (1e-3, 80) m, no crop.", "",
-        D.format_table({"sdjax": depth, "constant depth (baseline)": constant}), "",
+        tables["depth"], "",
         f"The model's abs_rel is **{100 * abs(gain):.0f}% {'lower' if gain > 0 else 'higher (worse)'}** than the "
         f"constant baseline's ({depth['abs_rel']:.3f} vs {constant['abs_rel']:.3f}).", "",
     ]
@@ -147,18 +166,16 @@ def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth
         lines += [f"Depth range (raw predictions on valid pixels): {100 * r['at_floor']:.2f} % at the network's "
                   f"depth floor, {100 * r['at_ceiling']:.2f} % at its ceiling; spread p95/p5 {r['range_p95_p5']:.2f} "
                   f"(ground truth {r['gt_range_p95_p5']:.2f}).", ""]
-    if "dynamic" in depth:
-        lines += ["On moving-object pixels only:", "",
-                  D.format_table({"sdjax": depth["dynamic"], "constant depth (baseline)": constant["dynamic"]}), ""]
-    if depth.get("per_class"):
-        top = sorted(depth["per_class"].items(), key=lambda kv: -kv[1]["pixels"])[:8]
-        lines += ["Per class (the 8 largest):", "", D.format_table(dict(top)), ""]
+    if "moving objects" in tables:
+        lines += ["On moving-object pixels only:", "", tables["moving objects"], ""]
+    if "per class" in tables:
+        lines += ["Per class (the 8 largest):", "", tables["per class"], ""]
     lines += [f"![depth]({rel(depth['figure'])})", "",
               "Columns: image, prediction (median-scaled), ground truth, abs-rel error (black 0, yellow >= 0.3).", "",
               "## Pose", "",
               f"One held-out drive of {pose_frames} frames; snippet ATE as SfMLearner (the paper's Table 2), the "
               "chained trajectory after a Sim(3) alignment.", "",
-              P.format_table({"sdjax": seq, "Mean Odom. (baseline)": mean_odom}), "",
+              tables["pose"], "",
               f"![trajectory]({rel(seq['figure'])})", "",
               "## Training", "", f"![training diagnostics]({rel(curve)})", "",
               "Left: the loss terms; middle: the pose net's translation direction; right: the fraction of pixels "

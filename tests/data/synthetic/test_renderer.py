@@ -48,7 +48,7 @@ def test_exact_depth_and_pose_reconstruct_static_pixels_but_not_moving_cars(seed
     d = _drive(seed, trajectory)
     static, moving, err_w, err_p, agree = _warp_check(d, 4, 5)
     assert static.mean() > 0.4
-    # Measured 0.05-0.12 (docs/guide.md); what remains is the filtered texture of lane lines and
+    # Measured 0.05-0.12 (docs/world.md); what remains is the filtered texture of lane lines and
     # grout, whose footprint, and so whose look, changes with distance, as a camera's does.
     assert err_w[static].mean() < 0.15 * err_p[static].mean()
     assert agree[static].mean() > 0.99
