@@ -75,7 +75,8 @@ def run_one(workdir: Path, name: str, seed: int, steps: int, *, height: int, wid
 
 
 def _cell(v: np.ndarray) -> str:
-    return f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v[0]:.3f}"
+    """Mean ± the sample standard deviation over seeds (as the other seed tables)."""
+    return f"{v.mean():.3f} ± {v.std(ddof=1):.3f}" if len(v) > 1 else f"{v[0]:.3f}"
 
 
 def table(results: list[dict]) -> str:

@@ -54,6 +54,19 @@ def _load(files: dict[str, Path]) -> dict | None:
         return None
 
 
+def train_minutes(metrics: Path) -> dict[int, float]:
+    """Cumulative training minutes at each logged step (compilation included), from the
+    steps-per-second of ``metrics.jsonl``."""
+    out, prev, total = {}, 0, 0.0
+    for line in metrics.read_text().splitlines():
+        if line.strip():
+            row = json.loads(line)
+            total += (row["step"] - prev) / max(row["steps_per_s"], 1e-9)
+            prev = row["step"]
+            out[row["step"]] = total / 60
+    return out
+
+
 def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool, sets: tuple[str, ...] = ()) -> dict:
     """One seed's main job: ``{"depth": ..., "pose": ...}``, read from its folder when it
     finished there; otherwise (no results, or a damaged results file) the job runs, which

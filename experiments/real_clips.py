@@ -43,6 +43,9 @@ from sdjax.config import load_config
 from sdjax.jobs import clips as C
 from sdjax.train import load_trained, train
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from demo_seeds import train_minutes  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "kitti_real"
 KINDS = ("scratch", "sim", "fromsim")
@@ -77,19 +80,6 @@ def config_for(kind, clip, seed, args, workdir: Path):
     return load_config(base, COMMON + size + [
         f"data.root={c.root}", f"data.layout={c.layout}", f"data.split={split}", f"steps={args.fit_steps}",
         f"runtime.checkpoint_every={CURVE_EVERY}", f"runtime.keep_checkpoints={args.fit_steps // CURVE_EVERY + 1}"])
-
-
-def train_minutes(metrics: Path) -> dict[int, float]:
-    """Cumulative training minutes at each logged step (compilation included), from the
-    steps-per-second of ``metrics.jsonl``."""
-    out, prev, total = {}, 0, 0.0
-    for line in metrics.read_text().splitlines():
-        if line.strip():
-            row = json.loads(line)
-            total += (row["step"] - prev) / max(row["steps_per_s"], 1e-9)
-            prev = row["step"]
-            out[row["step"]] = total / 60
-    return out
 
 
 def score(run_dir: Path, clips: dict, gts: dict, *, curve: bool, figures: Path | None, name: str) -> dict:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from demo_seeds import run_seed  # noqa: E402
+from demo_seeds import run_seed, train_minutes  # noqa: E402
 
 #: Row name -> the overrides of the main job's config.
 ROWS = {
@@ -91,7 +91,7 @@ def render(numbers: dict) -> str:
     """``semantics.json``'s numbers -> the two markdown tables: mean ± std per row (and the
     baselines' row), then each row's per-seed differences from ``BASE_ROW``."""
     heads = [h for h, *_ in COLUMNS]
-    rows = [r for r in numbers if r not in ("baseline", "differences", "steps", "wall_s", "train_s")]
+    rows = [r for r in numbers if r not in ("baseline", "differences", "steps", "wall_s", "train_minutes")]
     lines = ["| row | seeds | " + " | ".join(heads) + " |", "|---|---|" + "---|" * len(heads)]
     for row in rows:
         cells = []
@@ -141,14 +141,18 @@ def main(argv=None) -> int:
             runs[row][seed] = run_seed(folder(args.workdir, row), seed, steps=args.steps, sets=ROWS[row],
                                        show_progress=not args.no_progress)
     wall = time.perf_counter() - t0
+    minutes = sum(max(train_minutes(folder(args.workdir, row) / f"seed{seed}" / "metrics.jsonl").values())
+                  for row in args.rows for seed in args.seeds)
     first = folder(args.workdir, args.rows[0]) / f"seed{args.seeds[0]}" / "baselines.json"
     md, numbers = table(runs, json.loads(first.read_text()))  # the same for every run (fixed drives)
     steps = args.steps or 1200
     header = (f"The main job (synthetic_small, {steps} steps) per row and seed; depth on its held-out drives (median "
-              f"scaling), pose on its held-out drive; {platform.machine()}, this invocation {wall / 60:.1f} min (a finished "
-              "run is read, not trained again)")
+              f"scaling), pose on its held-out drive; {platform.machine()}; training: {len(args.rows) * len(args.seeds)} "
+              f"runs, {minutes:.0f} min in all (this invocation {wall / 60:.1f} min: a finished run is read, not "
+              "trained again)")
     (args.workdir / "semantics.md").write_text(header + "\n\n" + md + "\n")
-    (args.workdir / "semantics.json").write_text(json.dumps({"steps": steps, "wall_s": wall, **numbers}, indent=2))
+    (args.workdir / "semantics.json").write_text(json.dumps({"steps": steps, "wall_s": wall, "train_minutes": minutes,
+                                                             **numbers}, indent=2))
     print(header + "\n\n" + md)
     return 0
 

@@ -18,10 +18,11 @@ from pathlib import Path
 
 import pytest
 
-from tests.experiments.scripts import load_script
+from tests.experiments.scripts import load_script as _load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
+load_script = cache(_load_script)  # each experiment script executed once per process
 PAPER = ROOT.parent / "shared" / "paper" / "semantics_driven_depth.tex"
 MARKER = re.compile(r"^<!-- table: ([\w-]+) -->$")
 #: A cell that is a measurement: numbers only (with ±, /, %, signs, units of none), one of
@@ -94,6 +95,21 @@ def _parameters() -> str:
                       f"| PoseNet (width 1) | {count(lambda r: PoseNet(PoseNetConfig(), rngs=r))} |"])
 
 
+PERF = RESULTS / "performance"
+
+
+def _bench(script: str, *files: str):
+    return load_script(script).markdown([_json(PERF / f) for f in files])
+
+
+def _layers_total() -> str:
+    """The layer table's header and totals row (performance.md shows those; the whole table
+    is in bench_layers_onednn.md)."""
+    lines = load_script("bench_layers").markdown(_json(PERF / "layers.json")).splitlines()
+    return "\n".join([lines[0].replace("| layer | input | kernel | stride |", "| |"), "|---" * (
+        lines[0].count("|") - 4) + "|", lines[-1].replace("| **total** | | | |", "| **all 46 convolutions** |")])
+
+
 #: Marker name -> the table its results file renders to.
 RENDER = {
     "seeds": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds.json")),
@@ -105,6 +121,18 @@ RENDER = {
     "semantics-differences": lambda: _semantics()[1],
     "motion": lambda: load_script("motion_stats").markdown(_json(RESULTS / "motion_stats.json")),
     "parameters": _parameters,
+    "ablation": lambda: load_script("ablation").table(_json(RESULTS / "ablation.json")["runs"]),
+    "ablation-differences": lambda: load_script("ablation").paired(_json(RESULTS / "ablation.json")["runs"]),
+    "perf-step": lambda: load_script("bench").markdown([_json(PERF / f"step_{i}.json") for i in ("onednn", "fast", "xla")]),
+    "perf-loss": lambda: _split(_bench("bench_loss", "loss_xla.json", "loss_native.json"))[0],
+    "perf-ssim": lambda: _split(_bench("bench_loss", "loss_native.json"))[1],
+    "perf-layers": lambda: load_script("bench_layers").markdown(_json(PERF / "layers.json")),
+    "perf-layers-total": _layers_total,
+    "perf-scaling-batch": lambda: load_script("bench_scaling").markdown(_json(PERF / "scaling.json"))[0],
+    "perf-scaling-size": lambda: load_script("bench_scaling").markdown(_json(PERF / "scaling.json"))[1],
+    "perf-scaling-model": lambda: load_script("bench_scaling").markdown(_json(PERF / "scaling.json"))[2],
+    "perf-render": lambda: load_script("bench_render").markdown(_json(PERF / "render.json")),
+    "perf-pipeline": lambda: load_script("bench_pipeline").markdown(_json(PERF / "pipeline.json")),
 }
 
 

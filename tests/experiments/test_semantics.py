@@ -24,6 +24,7 @@ def _results(workdir: Path, abs_rel: float, ate_5: float) -> None:
     depth = {"abs_rel": abs_rel, "a1": 1 - abs_rel, "dynamic": {"abs_rel": 2 * abs_rel}, "per_class": per_class}
     pose = {"sequences": {"synthetic_1": {"ate_5_mean": ate_5, "ate_3_mean": ate_5 / 2, "ate_rmse": 1.0,
                                           "t_err": 1.0, "r_err": 1.0}}}
+    (workdir / "metrics.jsonl").write_text(json.dumps({"step": 7, "steps_per_s": 7 / 30}) + "\n")  # 0.5 min
     (workdir / "eval_depth.json").write_text(json.dumps(depth))
     (workdir / "eval_pose.json").write_text(json.dumps(pose))
     (workdir / "baselines.json").write_text(json.dumps({"depth": {"abs_rel": 0.45, "a1": 0.3,
@@ -60,6 +61,8 @@ def test_each_row_is_the_main_job_with_its_change_run_seed_by_seed(semantics, tm
     np.testing.assert_allclose(numbers["differences"]["RGB-only encoder"]["ATE 5-frame (m)"], [0.0, -0.01])
     assert numbers["baseline"]["abs_rel"] == 0.45 and np.isnan(numbers["baseline"]["car"])
     md = (tmp_path / "semantics.md").read_text()
+    assert numbers["train_minutes"] == pytest.approx(3.0) and "training: 6 runs, 3 min in all" in md
+    assert md.endswith(semantics.render(numbers) + "\n")  # the table is its numbers' rendering
     assert f"| all | 2 | 0.1900 ± {np.std([0.20, 0.18], ddof=1):.4f} |" in md
     assert "| constant depth / Mean Odom. | — | 0.4500 | 0.3000 | 0.8500 | — |" in md
     # abs_rel: map-free worse on both seeds; the RGB-only encoder better on both; its
