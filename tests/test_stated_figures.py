@@ -77,3 +77,15 @@ def test_a_contradiction_fails(text, problem, monkeypatch):
         me.test_the_widths_stated_are_the_configs
     with pytest.raises(AssertionError):
         test()
+
+
+def test_the_readmes_step_figures_are_the_benchmark_files():
+    import json
+
+    perf = ROOT / "docs" / "results" / "performance"
+    step = {i: json.loads((perf / f"step_{i}.json").read_text())["results"][0] for i in ("onednn", "fast")}
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    ratio = step["onednn"]["step_median_s"] / step["fast"]["step_median_s"]
+    assert f"takes {step['onednn']['step_median_s']:.2f} s a step" in readme
+    assert f"{ratio:.2f}x the time with XLA's own convolutions" in readme
+    assert f"{100 * step['onednn']['onednn_share_of_step']:.0f} % of it inside oneDNN's kernels" in readme
