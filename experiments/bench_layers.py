@@ -89,21 +89,38 @@ def time_layer(layer: dict, impl: str, runs: int) -> dict:
             "dw_ms": _median_ms(dw, x, w, dy, runs=runs)}
 
 
+def _impls(result: dict) -> list[str]:
+    return result.get("impls", list(result["totals"]))
+
+
+def _header(impls: list[str]) -> str:
+    return " | ".join(f"{i}: fwd / dx / dw" for i in impls) + " |"
+
+
+def _totals(result: dict, impls: list[str]) -> str:
+    return " | ".join(f"**{t['fwd_ms']:.0f} / {t['dx_ms']:.0f} / {t['dw_ms']:.0f} = {t['total_ms']:.0f}**"
+                      for t in (result["totals"][i] for i in impls)) + " |"
+
+
 def markdown(result: dict) -> str:
     """Every layer's forward / input gradient / weight gradient per implementation, then
     the totals, from a ``--json`` file (the docs' table is checked against it)."""
-    impls = result.get("impls", list(result["totals"]))
-    lines = ["| layer | input | kernel | stride | " + " | ".join(f"{i}: fwd / dx / dw" for i in impls) + " |",
-             "|---|---|---|---|" + "---|" * len(impls)]
+    impls = _impls(result)
+    lines = ["| layer | input | kernel | stride | " + _header(impls), "|---|---|---|---|" + "---|" * len(impls)]
     for n, r in enumerate(result["layers"]):
         cells = " | ".join(f"{r[i]['fwd_ms']:.1f} / {r[i]['dx_ms'] if r['needs_dx'] else float('nan'):.1f} / "
                            f"{r[i]['dw_ms']:.1f}" for i in impls)
         lines.append(f"| {n} {r['kind']} | {'x'.join(map(str, r['x'][1:]))} | {'x'.join(map(str, r['w']))} | "
                      f"{r['strides'][0]} | {cells} |")
-    lines.append("| **total** | | | | " + " | ".join(
-        f"**{t['fwd_ms']:.0f} / {t['dx_ms']:.0f} / {t['dw_ms']:.0f} = {t['total_ms']:.0f}**"
-        for t in (result["totals"][i] for i in impls)) + " |")
+    lines.append("| **total** | | | | " + _totals(result, impls))
     return "\n".join(lines)
+
+
+def totals_markdown(result: dict) -> str:
+    """The totals alone, as a table of one row (performance.md's summary of ``markdown``)."""
+    impls = _impls(result)
+    return "\n".join(["| | " + _header(impls), "|---|" + "---|" * len(impls),
+                      f"| **all {len(result['layers'])} convolutions** | " + _totals(result, impls)])
 
 
 def main() -> None:

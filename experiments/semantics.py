@@ -91,7 +91,7 @@ def render(numbers: dict) -> str:
     """``semantics.json``'s numbers -> the two markdown tables: mean ± std per row (and the
     baselines' row), then each row's per-seed differences from ``BASE_ROW``."""
     heads = [h for h, *_ in COLUMNS]
-    rows = [r for r in numbers if r not in ("baseline", "differences", "steps", "wall_s", "train_minutes")]
+    rows = [r for r, v in numbers.items() if isinstance(v, dict) and "seeds" in v]  # the runs' rows, not metadata
     lines = ["| row | seeds | " + " | ".join(heads) + " |", "|---|---|" + "---|" * len(heads)]
     for row in rows:
         cells = []

@@ -102,14 +102,6 @@ def _bench(script: str, *files: str):
     return load_script(script).markdown([_json(PERF / f) for f in files])
 
 
-def _layers_total() -> str:
-    """The layer table's header and totals row (performance.md shows those; the whole table
-    is in bench_layers_onednn.md)."""
-    lines = load_script("bench_layers").markdown(_json(PERF / "layers.json")).splitlines()
-    return "\n".join([lines[0].replace("| layer | input | kernel | stride |", "| |"), "|---" * (
-        lines[0].count("|") - 4) + "|", lines[-1].replace("| **total** | | | |", "| **all 46 convolutions** |")])
-
-
 #: Marker name -> the table its results file renders to.
 RENDER = {
     "seeds": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds.json")),
@@ -127,7 +119,7 @@ RENDER = {
     "perf-loss": lambda: _split(_bench("bench_loss", "loss_xla.json", "loss_native.json"))[0],
     "perf-ssim": lambda: _split(_bench("bench_loss", "loss_native.json"))[1],
     "perf-layers": lambda: load_script("bench_layers").markdown(_json(PERF / "layers.json")),
-    "perf-layers-total": _layers_total,
+    "perf-layers-total": lambda: load_script("bench_layers").totals_markdown(_json(PERF / "layers.json")),
     "perf-scaling-batch": lambda: load_script("bench_scaling").markdown(_json(PERF / "scaling.json"))[0],
     "perf-scaling-size": lambda: load_script("bench_scaling").markdown(_json(PERF / "scaling.json"))[1],
     "perf-scaling-model": lambda: load_script("bench_scaling").markdown(_json(PERF / "scaling.json"))[2],
