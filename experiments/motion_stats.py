@@ -5,7 +5,9 @@
 
 For each motion of the world (``DataConfig.motion``: ``procedural``, ``kitti``), the
 training drives (``--train-frames`` frames each, the main job's 24) and the held-out pose
-drives (``--pose-frames``, the main job's 150), ``--drives`` of each; then the real KITTI
+drives (``--pose-frames``, the main job's 150), ``--drives`` of each, and the main job's
+own training drives (its config's count and length: with KITTI motion a stratified draw
+over turn rates, ``sdjax.data.synthetic.dataset.kitti_segment``); then the real KITTI
 sequences whole (package data): 00-08 pooled (what the training drives follow), 09, 10. Per row, the frame pairs pooled
 (``sdjax.evaluation.motion_statistics``): speed mean and std (m/frame), the share of frames
 below 0.1 m/frame, and the yaw rate's 50th/90th/99th percentiles (degrees per frame). Only
@@ -18,6 +20,7 @@ import argparse
 import json
 from pathlib import Path
 
+from sdjax.config import load_config
 from sdjax.data.synthetic.dataset import KITTI_MOTION, MOTIONS, SplitSpec, make_split
 from sdjax.data.synthetic.world import load_kitti_poses
 from sdjax.evaluation import motion_statistics
@@ -32,6 +35,10 @@ def table(*, drives: int, train_frames: int, pose_frames: int) -> dict[str, dict
             worlds = make_split(split, SplitSpec(drives, frames, 8, 8), motion=motion)
             rows[f"{motion}: {what} drives ({drives} x {frames} frames)"] = motion_statistics(
                 [d.world.T_w_c for d in worlds])
+        data = load_config("synthetic_small").data
+        worlds = make_split("train", SplitSpec(data.train_drives, data.frames_per_drive, 8, 8), motion=motion)
+        rows[f"{motion}: the main job's training drives ({data.train_drives} x {data.frames_per_drive} frames)"] = (
+            motion_statistics([d.world.T_w_c for d in worlds]))
     rows["KITTI 00-08 (real, whole)"] = motion_statistics([load_kitti_poses(s) for s in KITTI_MOTION["train"]])
     for seq in KITTI_MOTION["test"]:
         rows[f"KITTI {seq} (real, whole)"] = motion_statistics(load_kitti_poses(seq))

@@ -100,19 +100,51 @@ class SplitSpec:
     width: int
 
 
-def kitti_segment(split: str, seed: int, length: int) -> dict:
+def _segment_turn(poses: np.ndarray, length: int) -> np.ndarray:
+    """Mean absolute yaw (rad per frame) of every ``length``-frame segment of ``poses``."""
+    rel = np.linalg.inv(poses[:-1]) @ poses[1:]
+    yaw = np.abs(np.arctan2(rel[:, 0, 2], rel[:, 2, 2]))
+    c = np.concatenate([[0.0], np.cumsum(yaw)])
+    return (c[length - 1:] - c[: len(c) - length + 1]) / (length - 1)
+
+
+def kitti_segment(split: str, seed: int, length: int, *, stratum: tuple[int, int] | None = None,
+                  sequence: str | None = None) -> dict:
     """Where a drive of ``split`` with ``motion="kitti"`` follows KITTI:
     ``{"trajectory": "kitti:NN", "kitti_start": i}``, frames ``i .. i + length - 1`` of a
     sequence of ``KITTI_MOTION[split]``, drawn from ``seed`` uniformly over every segment
     of that length in those sequences (a long sequence gives more drives than a short one;
-    stops, turns and accelerations come as often as KITTI has them)."""
+    stops, turns and accelerations come as often as KITTI has them).
+
+    ``stratum=(i, n)``: drawn instead from the ``i``-th of ``n`` equal shares of those
+    segments ordered by their mean turn rate, so that ``n`` drives span KITTI's turns (a
+    stratified sample: over its drives the same distribution, without the chance that a
+    handful of uniform draws all come from straight road, which most of KITTI is).
+    ``sequence``: from that one of the split's sequences only.
+    """
     names = KITTI_MOTION[split]
-    sizes = np.array([len(_read_kitti_poses(n)) for n in names])
-    if length > sizes.min():
+    sizes = {n: len(_read_kitti_poses(n)) for n in names}
+    if length > min(sizes.values()):
+        shortest = min(sizes, key=sizes.get)
         raise ValueError(f"make_split: {length} frames per drive is longer than KITTI sequence "
-                         f"{names[int(np.argmin(sizes))]} ({sizes.min()} frames)")
+                         f"{shortest} ({sizes[shortest]} frames)")
+    if sequence is not None:
+        if sequence not in names:
+            raise ValueError(f"kitti_segment: split {split!r} follows sequences {list(names)}, got {sequence!r}")
+        names = (sequence,)
+    poses = [_read_kitti_poses(n) for n in names]
+    sizes = np.array([len(p) for p in poses])
     starts = sizes - length + 1
-    k = int(np.random.default_rng([seed, 4_541]).integers(starts.sum()))
+    rng = np.random.default_rng([seed, 4_541])
+    if stratum is None:
+        k = int(rng.integers(starts.sum()))
+    else:
+        i, n = stratum
+        if not 0 <= i < n:
+            raise ValueError(f"kitti_segment: stratum must be (i, n) with 0 <= i < n, got {stratum}")
+        order = np.argsort(np.concatenate([_segment_turn(p, length) for p in poses]), kind="stable")
+        lo, hi = (i * len(order)) // n, max((i + 1) * len(order) // n, (i * len(order)) // n + 1)
+        k = int(order[rng.integers(lo, hi)])
     i = int(np.searchsorted(np.cumsum(starts), k, side="right"))
     return {"trajectory": f"kitti:{names[i]}", "kitti_start": k - int(starts[:i].sum())}
 
@@ -121,7 +153,10 @@ def make_split(split: str, spec: SplitSpec, *, motion: str = "procedural", **kwa
     """The drives of ``split`` ("train", "val" or "test"), seeds disjoint across splits.
 
     ``motion``: "procedural" (the world's own smooth curves at about 1 m/frame) or "kitti"
-    (each drive follows a segment of a real KITTI odometry trajectory: ``kitti_segment``).
+    (each drive follows a segment of a real KITTI odometry trajectory: ``kitti_segment``;
+    training drive ``i`` of ``n`` from the ``i``-th stratum of turn rates, held-out drive
+    ``i`` from sequence 09 when ``i`` is even and 10 when it is odd, so that two held-out
+    drives follow both of the paper's test sequences).
     """
     if split not in SPLIT_SEEDS:
         raise ValueError(f"make_split: argument `split` must be one of {sorted(SPLIT_SEEDS)}, got {split!r}")
@@ -134,6 +169,10 @@ def make_split(split: str, spec: SplitSpec, *, motion: str = "procedural", **kwa
     drives = []
     for i in range(spec.drives):
         seed = SPLIT_SEEDS[split] + i
-        world = kitti_segment(split, seed, spec.length) if motion == "kitti" else {}
+        world = {}
+        if motion == "kitti" and split == "train":
+            world = kitti_segment(split, seed, spec.length, stratum=(i, spec.drives))
+        elif motion == "kitti":
+            world = kitti_segment(split, seed, spec.length, sequence=KITTI_MOTION[split][i % len(KITTI_MOTION[split])])
         drives.append(SyntheticDrive(seed, spec.length, spec.height, spec.width, **world, **kwargs))
     return drives

@@ -171,3 +171,24 @@ def test_kitti_motion_follows_a_segment_of_the_splits_sequences():
         make_split("train", spec, motion="kitti", trajectory="kitti:09")
     with pytest.raises(ValueError, match="longer than KITTI sequence 10 \\(1201 frames\\)"):
         make_split("test", SplitSpec(drives=1, length=1300, height=8, width=8), motion="kitti")
+
+
+def test_kitti_motion_spans_the_turns_and_both_test_sequences():
+    from sdjax.data.synthetic.dataset import _segment_turn, kitti_segment
+    from sdjax.data.synthetic.world import load_kitti_poses
+
+    spec = SplitSpec(drives=6, length=24, height=8, width=8)
+    turn = [float(_segment_turn(d.world.T_w_c, 24)[0]) for d in make_split("train", spec, motion="kitti")]
+    # Drive i from the i-th sixth of KITTI's segments by turn rate: increasing, and the
+    # last one turns more than five in six of every segment of 00-08.
+    every = np.concatenate([_segment_turn(load_kitti_poses(f"{i:02d}"), 24) for i in range(9)])
+    assert turn == sorted(turn) and turn[-1] > np.quantile(every, 5 / 6) > turn[0], turn
+    # A uniform draw of six is mostly straight road: the stratified one is not.
+    assert np.mean(turn) > np.mean([_segment_turn(load_kitti_poses(s["trajectory"][6:])[s["kitti_start"]:][:24], 24)[0]
+                                    for s in (kitti_segment("train", 100_000 + i, 24) for i in range(6))])
+    held_out = make_split("test", SplitSpec(drives=4, length=150, height=8, width=8), motion="kitti")
+    assert [d.config.trajectory for d in held_out] == ["kitti:09", "kitti:10"] * 2
+    with pytest.raises(ValueError, match="follows sequences \\['09', '10'\\], got '04'"):
+        kitti_segment("test", 1, 24, sequence="04")
+    with pytest.raises(ValueError, match="stratum"):
+        kitti_segment("train", 1, 24, stratum=(6, 6))
