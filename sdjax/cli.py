@@ -147,7 +147,7 @@ def _check_eval_flags(args: argparse.Namespace) -> None:
 def _demo(args: argparse.Namespace) -> int:
     config = load_config(args.config, args.set)
     report = run_demo(args.workdir, config, depth_drives=args.depth_drives, depth_frames=args.depth_frames,
-                      pose_frames=args.pose_frames, show_progress=not args.no_progress, force=args.force)
+                      pose_drives=args.pose_drives, pose_frames=args.pose_frames, show_progress=not args.no_progress, force=args.force)
     print(f"\nreport: {report}")
     return 0
 
@@ -359,8 +359,11 @@ def _add_demo(sub) -> None:
                    help="held-out drives for depth (default: %(default)s)")
     p.add_argument("--depth-frames", type=_count, default=d["depth_frames"],
                    help="frames per depth drive (default: %(default)s)")
+    p.add_argument("--pose-drives", type=_count, default=d["pose_drives"],
+                   help="held-out drives for pose (default: %(default)s; with data.motion=kitti the first follows "
+                   "KITTI 09, the second 10)")
     p.add_argument("--pose-frames", type=_int_at_least(5), default=d["pose_frames"],
-                   help="frames of the held-out pose drive (default: %(default)s, about 1 m per frame)")
+                   help="frames per held-out pose drive (default: %(default)s, about 1 m per frame)")
     _progress(p, "no progress bars")
     _force(p)
     p.set_defaults(func=_demo)

@@ -65,10 +65,17 @@ def _loss_curve(metrics_path: Path, out: Path) -> Path:
     return out
 
 
-def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
+#: The pose numbers averaged over the held-out pose drives (``eval_pose``'s top level).
+POSE_HEADLINE = ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean",
+                 "rotation_gain")
+
+
+def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_drives: int = 1, pose_frames: int = 150,
               run: TrainedRun | None = None) -> dict:
     """The two trivial baselines of the demo's held-out drives, as ``run_demo`` scores them:
-    ``{"depth": constant depth (median-scaled), "pose": the "Mean Odom." baseline}``.
+    ``{"depth": constant depth (median-scaled), "pose": the "Mean Odom." baseline}``, the
+    pose per drive under ``"sequences"`` (named as ``eval_pose`` names them) and their
+    mean at the top level.
 
     They depend on the resolution, the label noise and the drive sizes, not on the seed
     (the test drives are fixed). With ``run``, its rendered test drives are used (the
@@ -77,17 +84,21 @@ def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_fra
     if run is None:
         frames = [d.frame(i) for d in synthetic_drives(config, drives=depth_drives, frames=depth_frames)
                   for i in range(depth_frames)]
-        (drive,) = synthetic_drives(config, drives=1, frames=pose_frames)
+        drives = synthetic_drives(config, drives=pose_drives, frames=pose_frames)
     else:
         frames = [f for _, rendered in run.test_drives(drives=depth_drives, frames=depth_frames) for f in rendered]
-        ((drive, _),) = run.test_drives(drives=1, frames=pose_frames)
+        drives = [d for d, _ in run.test_drives(drives=pose_drives, frames=pose_frames)]
     gts = [f["depth"] for f in frames]
     constant = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none",
                                 dynamic=[f["dynamic"] for f in frames])
-    T_gt = drive.world.T_w_c.astype(np.float64)
-    mean_odom = P.evaluate_pose(T_gt, P.mean_odometry(T_gt))
-    mean_odom.pop("trajectory")
-    return {"depth": constant, "pose": mean_odom}
+    pose = {"sequences": {}}
+    for k, drive in enumerate(drives):
+        T_gt = drive.world.T_w_c.astype(np.float64)
+        mean_odom = P.evaluate_pose(T_gt, P.mean_odometry(T_gt))
+        mean_odom.pop("trajectory")
+        pose["sequences"][f"synthetic_{k + 1}"] = mean_odom
+    pose |= {key: float(np.mean([r[key] for r in pose["sequences"].values()])) for key in POSE_HEADLINE}
+    return {"depth": constant, "pose": pose}
 
 
 #: What the main job writes in its workdir besides the training run's files.
@@ -95,8 +106,8 @@ REPORT_FILES = ("report.md", "eval_depth.json", "eval_pose.json", "baselines.jso
 REPORT_FOLDERS = ("figures",)
 
 
-def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_frames: int = 150,
-             show_progress: bool = True, force: bool = False) -> Path:
+def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_drives: int = 1,
+             pose_frames: int = 150, show_progress: bool = True, force: bool = False) -> Path:
     """Runs the whole job; returns the path of ``report.md``. Before training, the workdir
     is checked for files of the report that sdjax did not write (``sdjax.outputs``; replaced
     only with ``force``)."""
@@ -111,15 +122,17 @@ def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
     run = TrainedRun.load(workdir)  # one restore, one rendering of the test drives, for every score below
     depth = eval_depth(run, drives=depth_drives, frames=depth_frames, figure=figures / "depth.png",
                        json_path=workdir / "eval_depth.json", show_progress=show_progress)
-    pose = eval_pose(run, frames=pose_frames, out_dir=figures, json_path=workdir / "eval_pose.json",
+    pose = eval_pose(run, drives=pose_drives, frames=pose_frames, out_dir=figures, json_path=workdir / "eval_pose.json",
                      show_progress=show_progress)
-    base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_frames=pose_frames, run=run)
+    base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_drives=pose_drives,
+                     pose_frames=pose_frames, run=run)
     constant, mean_odom = base["depth"], base["pose"]
     save_json(workdir / "baselines.json", base)
     curve = _loss_curve(workdir / "metrics.jsonl", figures / "loss.png")
     gain = 1 - depth["abs_rel"] / constant["abs_rel"]
+    follows = [_follows(d) for d, _ in run.test_drives(drives=pose_drives, frames=pose_frames)]
     (workdir / "report.md").write_text(_render(config, last, train_s, depth, constant, pose, mean_odom, gain,
-                                               depth_drives, depth_frames, pose_frames, curve, workdir))
+                                               depth_drives, depth_frames, pose_frames, curve, workdir, follows))
     return workdir / "report.md"
 
 
@@ -136,15 +149,34 @@ def report_tables(depth: dict, pose: dict, base: dict) -> dict[str, str]:
     if depth.get("per_class"):
         tables["per class"] = D.format_table(dict(sorted(depth["per_class"].items(),
                                                          key=lambda kv: -kv[1]["pixels"])[:8]))
-    seq = next(iter(pose["sequences"].values()))
-    tables["pose"] = P.format_table({"sdjax": seq, "Mean Odom. (baseline)": mean_odom})
+    if len(pose["sequences"]) == 1:
+        tables["pose"] = P.format_table({"sdjax": next(iter(pose["sequences"].values())),
+                                         "Mean Odom. (baseline)": mean_odom})
+    else:
+        rows = {}
+        for name, seq in pose["sequences"].items():
+            rows |= {f"sdjax, {name}": seq, f"Mean Odom., {name}": mean_odom["sequences"][name]}
+        tables["pose"] = P.format_table(rows | {"sdjax, mean": pose, "Mean Odom., mean": mean_odom})
     return tables
 
 
+def _follows(drive) -> str:
+    """What a held-out drive's camera follows, for the report."""
+    trajectory = drive.config.trajectory
+    if trajectory.startswith("kitti:"):
+        start = drive.config.kitti_start
+        return f"KITTI odometry {trajectory.removeprefix('kitti:')}'s frames {start}-{start + drive.length - 1}"
+    return f"a {trajectory} path"
+
+
 def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth_drives, depth_frames, pose_frames,
-            curve, workdir) -> str:
+            curve, workdir, follows) -> str:
     rel = lambda p: Path(p).resolve().relative_to(workdir.resolve()).as_posix()  # noqa: E731
-    seq = next(iter(pose["sequences"].values()))
+    if len(follows) == 1:
+        drives = f"One held-out drive of {pose_frames} frames"
+    else:
+        drives = (f"{len(follows)} held-out drives of {pose_frames} frames ("
+                  + "; ".join(f"synthetic_{k + 1}: {f}" for k, f in enumerate(follows)) + ")")
     tables = report_tables(depth, pose, {"depth": constant, "pose": mean_odom})
     lines = [
         "# sdjax: training and evaluation on the synthetic world", "",
@@ -173,10 +205,10 @@ def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth
     lines += [f"![depth]({rel(depth['figure'])})", "",
               "Columns: image, prediction (median-scaled), ground truth, abs-rel error (black 0, yellow >= 0.3).", "",
               "## Pose", "",
-              f"One held-out drive of {pose_frames} frames; snippet ATE as SfMLearner (the paper's Table 2), the "
+              f"{drives}; snippet ATE as SfMLearner (the paper's Table 2), the "
               "chained trajectory after a Sim(3) alignment.", "",
               tables["pose"], "",
-              f"![trajectory]({rel(seq['figure'])})", "",
+              *(f"![trajectory]({rel(seq['figure'])})" for seq in pose["sequences"].values()), "",
               "## Training", "", f"![training diagnostics]({rel(curve)})", "",
               "Left: the loss terms; middle: the pose net's translation direction; right: the fraction of pixels "
               "at the depth network's floor and ceiling and the auto-mask's kept fraction (all in `metrics.jsonl` "
