@@ -39,14 +39,15 @@ COLUMNS = (
 def _get(results: dict, path: tuple[str, ...]) -> float:
     for key in path:
         results = results[key]
-    return float(results)
+    return float("nan") if results is None else float(results)  # JSON's null: a metric undefined there (nan)
 
 
 def _load(files: dict[str, Path]) -> dict | None:
     """A finished run's results, or None where a file is missing or unreadable."""
     try:
         results = {k: json.loads(f.read_text()) for k, f in files.items()}
-        results["pose"] = next(iter(results["pose"]["sequences"].values()))
+        pose = results["pose"]  # one drive's numbers, or the mean over several (eval_pose's top level)
+        results["pose"] = next(iter(pose["sequences"].values())) if len(pose["sequences"]) == 1 else pose
         for _, source, path, _ in COLUMNS:  # every column is there
             _get(results[source], path)
         return results
@@ -67,17 +68,19 @@ def train_minutes(metrics: Path) -> dict[int, float]:
     return out
 
 
-def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool, sets: tuple[str, ...] = ()) -> dict:
+def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool, sets: tuple[str, ...] = (),
+             pose_drives: int = 1) -> dict:
     """One seed's main job: ``{"depth": ..., "pose": ...}``, read from its folder when it
     finished there; otherwise (no results, or a damaged results file) the job runs, which
     resumes from the folder's latest checkpoint and rewrites the results. ``sets`` are
-    config overrides (``KEY=VALUE``) after the seed's, for a variant of the main job."""
+    config overrides (``KEY=VALUE``) after the seed's, for a variant of the main job;
+    ``pose_drives`` its held-out pose drives (``sdjax demo --pose-drives``)."""
     out = workdir / f"seed{seed}"
     files = {"depth": out / "eval_depth.json", "pose": out / "eval_pose.json"}
     results = _load(files)
     if results is None:
         sets = [f"seed={seed}", *([f"steps={steps}"] if steps else []), *sets]
-        jobs.run_demo(out, load_config("synthetic_small", sets), show_progress=show_progress)
+        jobs.run_demo(out, load_config("synthetic_small", sets), pose_drives=pose_drives, show_progress=show_progress)
         results = _load(files)
         if results is None:
             raise RuntimeError(f"demo_seeds: the main job of seed {seed} left no readable results in {out}")
@@ -116,14 +119,24 @@ def main(argv=None) -> int:
     ap.add_argument("--workdir", type=Path, default=Path("runs/demo_seeds"), help="output folder (default: runs/demo_seeds)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
     ap.add_argument("--steps", type=int, default=None, help="training steps (default: the config's, 1200)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for a variant of the main job, after the seed's (repeatable)")
+    ap.add_argument("--pose-drives", type=int, default=1, help="held-out pose drives (default: 1, as sdjax demo)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
     if any(s < 0 for s in args.seeds) or len(set(args.seeds)) != len(args.seeds):
         ap.error(f"--seeds: expected distinct integers >= 0, got {args.seeds}")
     if args.steps is not None and args.steps < 1:
         ap.error(f"--steps: expected an integer >= 1, got {args.steps}")
-    rows = {s: run_seed(args.workdir, s, steps=args.steps, show_progress=not args.no_progress) for s in args.seeds}
-    md, numbers = table(rows, baselines(load_config("synthetic_small")))
+    if args.pose_drives < 1:
+        ap.error(f"--pose-drives: expected an integer >= 1, got {args.pose_drives}")
+    try:
+        config = load_config("synthetic_small", args.sets)
+    except (ValueError, TypeError, KeyError) as e:
+        ap.error(f"--set: {e}")
+    rows = {s: run_seed(args.workdir, s, steps=args.steps, show_progress=not args.no_progress, sets=tuple(args.sets),
+                        pose_drives=args.pose_drives) for s in args.seeds}
+    md, numbers = table(rows, baselines(config, pose_drives=args.pose_drives))
     args.workdir.mkdir(parents=True, exist_ok=True)
     (args.workdir / "seeds.md").write_text(md + "\n")
     (args.workdir / "seeds.json").write_text(json.dumps(numbers, indent=2))
