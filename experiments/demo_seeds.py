@@ -1,6 +1,8 @@
 """The main job (``sdjax demo``) over several seeds: how far its numbers move from run to run.
 
     python experiments/demo_seeds.py --workdir runs/demo_seeds --seeds 0 1 2
+    python experiments/demo_seeds.py --workdir runs/kitti_seeds --set data.motion=kitti \
+        --set pose.rotation_scale=0.1 --pose-drives 2      # a variant: KITTI's motion
 
 Runs ``sdjax.jobs.run_demo`` once per seed in ``<workdir>/seed<N>`` (the seed sets the
 initialisation and the data order; the held-out drives and the baselines are the same for

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs.evaluate import TrainedRun, eval_depth, eval_pose, save_json, synthetic_drives
+from sdjax.jobs.evaluate import POSE_HEADLINE, TrainedRun, eval_depth, eval_pose, save_json, synthetic_drives
 from sdjax.outputs import Outputs
 from sdjax.train import train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
@@ -63,11 +63,6 @@ def _loss_curve(metrics_path: Path, out: Path) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, bbox_inches="tight")
     return out
-
-
-#: The pose numbers averaged over the held-out pose drives (``eval_pose``'s top level).
-POSE_HEADLINE = ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean",
-                 "rotation_gain")
 
 
 def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_drives: int = 1, pose_frames: int = 150,

@@ -377,6 +377,11 @@ def _file_poses(pred, gt) -> tuple[np.ndarray, np.ndarray]:
     return T_gt, T_pred
 
 
+#: The pose numbers at the top level of ``eval_pose``'s results: their mean over sequences.
+POSE_HEADLINE = ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean",
+                 "rotation_gain")
+
+
 def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences: Sequence[int] = (9, 10), pred=None,
               gt=None, drives: int = 1, frames: int = 150, out_dir=None, json_path=None,
               show_progress: bool = True, force: bool = False) -> dict:
@@ -441,9 +446,7 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
                                               title=f"{name}: ATE {r['ate_rmse']:.2f} m"))
             outputs.record(*(f"{name}{suffix}" for suffix in TRAJECTORY_FILES))
         results["sequences"][name] = r
-    # The headline numbers (the JSON's top level): the mean over sequences.
-    for key in ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse", "t_err", "r_err", "t_angle_mean",
-                "rotation_gain"):
+    for key in POSE_HEADLINE:
         results[key] = float(np.mean([r[key] for r in results["sequences"].values()]))
     save_json(json_path, results, outputs=json_out or None)
     return results

@@ -49,7 +49,10 @@ def test_reuses_finished_runs_and_counts_the_seeds_that_beat_each_baseline(demo_
 
 @pytest.mark.parametrize("argv, needle", [(["--seeds", "1", "1"], "--seeds: expected distinct integers >= 0"),
                                           (["--seeds", "-1"], "--seeds: expected distinct integers >= 0"),
-                                          (["--steps", "0"], "--steps: expected an integer >= 1, got 0")])
+                                          (["--steps", "0"], "--steps: expected an integer >= 1, got 0"),
+                                          (["--pose-drives", "0"], "--pose-drives: expected an integer >= 1, got 0"),
+                                          (["--set", "data.motoin=kitti"], "--set: config override data.motoin: "
+                                                                           "unknown key 'motoin'")])
 def test_bad_arguments_are_refused_before_any_run(demo_seeds, tmp_path, capsys, argv, needle):
     with pytest.raises(SystemExit) as e:
         demo_seeds.main(["--workdir", str(tmp_path / "w"), *argv])
@@ -73,3 +76,19 @@ def test_a_damaged_results_file_reruns_that_seed_only(demo_seeds, tmp_path, monk
     rows = {s: demo_seeds.run_seed(tmp_path, s, steps=None, show_progress=False) for s in (0, 1)}
     assert calls == [("seed1", 1)]
     assert rows[1]["pose"]["ate_5_mean"] == 0.05 and rows[0]["pose"]["ate_5_mean"] == 0.02
+
+
+def test_several_pose_drives_give_their_mean_and_an_undefined_metric_stays_nan(demo_seeds, tmp_path):
+    _finished_run(tmp_path / "seed0", 0.2, 0.02)
+    pose = json.loads((tmp_path / "seed0" / "eval_pose.json").read_text())
+    first = pose["sequences"]["synthetic_1"]
+    second = dict(first, ate_5_mean=0.04, t_err=None)  # eval_pose writes nan as JSON's null
+    pose = {"sequences": {"synthetic_1": first, "synthetic_2": second}, **first, "ate_5_mean": 0.03, "t_err": None}
+    (tmp_path / "seed0" / "eval_pose.json").write_text(json.dumps(pose))
+    row = demo_seeds.run_seed(tmp_path, 0, steps=None, show_progress=False)
+    assert row["pose"]["ate_5_mean"] == 0.03  # the top level: the mean over the drives, not the first drive
+    base = {"depth": {"abs_rel": 0.25, "a1": 0.5, "dynamic": {"abs_rel": 0.45}},
+            "pose": {"ate_5_mean": 0.05, "ate_3_mean": 0.001, "ate_rmse": 1.0, "t_err": None, "r_err": 1.0}}
+    md, numbers = demo_seeds.table({0: row}, base)
+    assert np.isnan(numbers["values"]["t_err (%)"][0]) and numbers["beats"]["t_err (%)"] == 0
+    assert numbers["beats"]["ATE 5-frame (m)"] == 1

@@ -3,8 +3,9 @@
 import numpy as np
 
 from sdjax.config import load_config
-from sdjax.jobs.demo import POSE_HEADLINE, _follows, baselines, report_tables
-from sdjax.jobs.evaluate import synthetic_drives
+from sdjax.jobs.demo import _follows, baselines, report_tables
+from sdjax.jobs.evaluate import POSE_HEADLINE, synthetic_drives
+
 
 SETS = ["height=32", "width=96", "data.motion=kitti"]
 
