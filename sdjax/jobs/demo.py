@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs.evaluate import POSE_HEADLINE, TrainedRun, eval_depth, eval_pose, save_json, synthetic_drives
+from sdjax.jobs.evaluate import TrainedRun, eval_depth, eval_pose, pose_headline, save_json, synthetic_drives
 from sdjax.outputs import Outputs
 from sdjax.train import train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
@@ -92,7 +92,7 @@ def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_dri
         mean_odom = P.evaluate_pose(T_gt, P.mean_odometry(T_gt))
         mean_odom.pop("trajectory")
         pose["sequences"][f"synthetic_{k + 1}"] = mean_odom
-    pose |= {key: float(np.mean([r[key] for r in pose["sequences"].values()])) for key in POSE_HEADLINE}
+    pose |= pose_headline(pose["sequences"])
     return {"depth": constant, "pose": pose}
 
 

@@ -382,6 +382,11 @@ POSE_HEADLINE = ("ate_5_mean", "ate_5_std", "ate_3_mean", "ate_3_std", "ate_rmse
                  "rotation_gain")
 
 
+def pose_headline(sequences: dict[str, dict]) -> dict[str, float]:
+    """``POSE_HEADLINE``'s numbers averaged over per-sequence pose results."""
+    return {key: float(np.mean([r[key] for r in sequences.values()])) for key in POSE_HEADLINE}
+
+
 def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences: Sequence[int] = (9, 10), pred=None,
               gt=None, drives: int = 1, frames: int = 150, out_dir=None, json_path=None,
               show_progress: bool = True, force: bool = False) -> dict:
@@ -446,7 +451,6 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
                                               title=f"{name}: ATE {r['ate_rmse']:.2f} m"))
             outputs.record(*(f"{name}{suffix}" for suffix in TRAJECTORY_FILES))
         results["sequences"][name] = r
-    for key in POSE_HEADLINE:
-        results[key] = float(np.mean([r[key] for r in results["sequences"].values()]))
+    results |= pose_headline(results["sequences"])
     save_json(json_path, results, outputs=json_out or None)
     return results

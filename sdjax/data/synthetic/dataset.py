@@ -122,17 +122,15 @@ def kitti_segment(split: str, seed: int, length: int, *, stratum: tuple[int, int
     handful of uniform draws all come from straight road, which most of KITTI is).
     ``sequence``: from that one of the split's sequences only.
     """
-    names = KITTI_MOTION[split]
-    sizes = {n: len(_read_kitti_poses(n)) for n in names}
-    if length > min(sizes.values()):
-        shortest = min(sizes, key=sizes.get)
+    every = {n: _read_kitti_poses(n) for n in KITTI_MOTION[split]}
+    shortest = min(every, key=lambda n: len(every[n]))
+    if length > len(every[shortest]):
         raise ValueError(f"make_split: {length} frames per drive is longer than KITTI sequence "
-                         f"{shortest} ({sizes[shortest]} frames)")
-    if sequence is not None:
-        if sequence not in names:
-            raise ValueError(f"kitti_segment: split {split!r} follows sequences {list(names)}, got {sequence!r}")
-        names = (sequence,)
-    poses = [_read_kitti_poses(n) for n in names]
+                         f"{shortest} ({len(every[shortest])} frames)")
+    if sequence is not None and sequence not in every:
+        raise ValueError(f"kitti_segment: split {split!r} follows sequences {list(every)}, got {sequence!r}")
+    names = (sequence,) if sequence is not None else tuple(every)
+    poses = [every[n] for n in names]
     sizes = np.array([len(p) for p in poses])
     starts = sizes - length + 1
     rng = np.random.default_rng([seed, 4_541])
@@ -143,7 +141,8 @@ def kitti_segment(split: str, seed: int, length: int, *, stratum: tuple[int, int
         if not 0 <= i < n:
             raise ValueError(f"kitti_segment: stratum must be (i, n) with 0 <= i < n, got {stratum}")
         order = np.argsort(np.concatenate([_segment_turn(p, length) for p in poses]), kind="stable")
-        lo, hi = (i * len(order)) // n, max((i + 1) * len(order) // n, (i * len(order)) // n + 1)
+        lo = i * len(order) // n
+        hi = max((i + 1) * len(order) // n, lo + 1)
         k = int(order[rng.integers(lo, hi)])
     i = int(np.searchsorted(np.cumsum(starts), k, side="right"))
     return {"trajectory": f"kitti:{names[i]}", "kitti_start": k - int(starts[:i].sum())}
