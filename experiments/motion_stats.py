@@ -10,7 +10,9 @@ own training drives (its config's count and length: with KITTI motion a stratifi
 over turn rates, ``sdjax.data.synthetic.dataset.kitti_segment``); then the real KITTI
 sequences whole (package data): 00-08 pooled (what the training drives follow), 09, 10. Per row, the frame pairs pooled
 (``sdjax.evaluation.motion_statistics``): speed mean and std (m/frame), the share of frames
-below 0.1 m/frame, and the yaw rate's 50th/90th/99th percentiles (degrees per frame). Only
+below 0.1 m/frame, the yaw rate's 50th/90th/99th percentiles (degrees per frame), and the
+99th percentile of how far the camera travels above or below its usual direction (degrees:
+a car's camera travels along its mounting angle, bumps aside). Only
 the worlds' trajectories are built; nothing is rendered.
 """
 
@@ -25,7 +27,7 @@ from sdjax.data.synthetic.dataset import KITTI_MOTION, MOTIONS, SplitSpec, make_
 from sdjax.data.synthetic.world import load_kitti_poses
 from sdjax.evaluation import motion_statistics
 
-COLUMNS = ("speed_mean", "speed_std", "stopped_share", "yaw_rate_p50", "yaw_rate_p90", "yaw_rate_p99")
+COLUMNS = ("speed_mean", "speed_std", "stopped_share", "yaw_rate_p50", "yaw_rate_p90", "yaw_rate_p99", "off_axis_p99")
 
 
 def table(*, drives: int, train_frames: int, pose_frames: int) -> dict[str, dict]:
@@ -47,11 +49,11 @@ def table(*, drives: int, train_frames: int, pose_frames: int) -> dict[str, dict
 
 def markdown(rows: dict[str, dict]) -> str:
     lines = ["| drives | pairs | speed mean (m/frame) | speed std | stopped (< 0.1 m/frame) | yaw rate p50 / p90 / p99 "
-             "(deg/frame) |", "|---|---|---|---|---|---|"]
+             "(deg/frame) | off-axis travel p99 (deg) |", "|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
         lines.append(f"| {name} | {r['pairs']} | {r['speed_mean']:.3f} | {r['speed_std']:.3f} | "
                      f"{100 * r['stopped_share']:.1f} % | {r['yaw_rate_p50']:.2f} / {r['yaw_rate_p90']:.2f} / "
-                     f"{r['yaw_rate_p99']:.2f} |")
+                     f"{r['yaw_rate_p99']:.2f} | {r['off_axis_p99']:.2f} |")
     return "\n".join(lines)
 
 

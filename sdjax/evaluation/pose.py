@@ -219,7 +219,10 @@ def motion_statistics(trajectories) -> dict:
     them, their frame pairs pooled. The speed (metres per frame) mean and std, the share of
     frames below ``STOPPED_M_PER_FRAME``, and the 50th, 90th and 99th percentiles of the yaw
     rate (degrees per frame, unsigned: the rotation about the camera's vertical axis, y
-    down)."""
+    down); and ``off_axis_p99``, the 99th percentile of how far the camera travels above or
+    below its usual direction (each moving pair's translation's vertical angle in the
+    camera frame, about their median: a camera on a car travels along its mounting angle;
+    nan without a moving pair)."""
     if isinstance(trajectories, np.ndarray) and trajectories.ndim == 3:
         trajectories = [trajectories]
     rels = []
@@ -236,9 +239,12 @@ def motion_statistics(trajectories) -> dict:
     speed = np.linalg.norm(rel[:, :3, 3], axis=1)
     yaw = np.degrees(np.abs(np.arctan2(rel[:, 0, 2], rel[:, 2, 2])))
     p50, p90, p99 = np.percentile(yaw, [50, 90, 99])
+    t = rel[speed >= STOPPED_M_PER_FRAME, :3, 3]
+    vertical = np.degrees(np.arctan2(t[:, 1], np.abs(t[:, 2])))
+    off_axis = float(np.percentile(np.abs(vertical - np.median(vertical)), 99)) if len(t) else float("nan")
     return {"pairs": len(rel), "speed_mean": float(speed.mean()), "speed_std": float(speed.std()),
             "stopped_share": float((speed < STOPPED_M_PER_FRAME).mean()), "yaw_rate_p50": float(p50),
-            "yaw_rate_p90": float(p90), "yaw_rate_p99": float(p99)}
+            "yaw_rate_p90": float(p90), "yaw_rate_p99": float(p99), "off_axis_p99": off_axis}
 
 
 def format_table(results: dict[str, dict]) -> str:

@@ -183,6 +183,15 @@ def test_motion_statistics_of_a_known_drive():
     np.testing.assert_allclose(stats["speed_std"], 0.4)
     np.testing.assert_allclose(stats["stopped_share"], 0.2)
     np.testing.assert_allclose([stats["yaw_rate_p50"], stats["yaw_rate_p99"]], [2.0, 2.0], atol=1e-9)
+    assert stats["off_axis_p99"] == pytest.approx(0.0, abs=1e-9)  # straight along the optical axis
+    # Travelling 1 deg below, then 1 deg above the axis, about a 2-deg mounting angle.
+    bumpy = [np.eye(4)]
+    for k in range(10):
+        step = np.eye(4)
+        step[1:3, 3] = np.sin(np.radians(2.0 + (-1) ** k)), np.cos(np.radians(2.0 + (-1) ** k))
+        bumpy.append(bumpy[-1] @ step)
+    assert motion_statistics(np.stack(bumpy))["off_axis_p99"] == pytest.approx(1.0)
+    assert np.isnan(motion_statistics(np.tile(np.eye(4), (3, 1, 1)))["off_axis_p99"])  # never moves
     pooled = motion_statistics([np.stack(T), np.stack(T[:3])])
     assert pooled["pairs"] == 12 and pooled["stopped_share"] == pytest.approx(2 / 12)
     with pytest.raises(ValueError, match="trajectory 1: expected poses"):

@@ -40,7 +40,8 @@ class WorldConfig:
     # Frames in the drive.
     length: int = 40
     # Trajectory: "procedural" (smooth random curve) or "kitti:NN" (a real KITTI odometry
-    # ground-truth sequence from package data: 00 to 10), flattened to the ground.
+    # ground-truth sequence from package data: 00 to 10), laid onto the flat ground (its
+    # path, heading and the car's own pitch and roll: see ``_flat_kitti_poses``).
     trajectory: str = "procedural"
     # First frame of a KITTI sequence to use.
     kitti_start: int = 0
@@ -121,6 +122,51 @@ def load_kitti_poses(name: str) -> np.ndarray:
     return _read_kitti_poses(name).copy()
 
 
+#: Frames over which a KITTI trajectory's pitch and roll are averaged to tell the road's
+#: slope and bank from the car's own pitching and rolling (``_flat_kitti_poses``).
+ROAD_TILT_SIGMA = 10.0
+
+
+def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """``x`` ``[N]`` under a Gaussian low-pass of ``sigma`` samples (edges held)."""
+    r = int(np.ceil(4 * sigma))
+    w = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    return np.convolve(np.pad(x, r, mode="edge"), w / w.sum(), mode="valid")
+
+
+@functools.lru_cache(maxsize=None)
+def _flat_kitti_poses(name: str) -> np.ndarray:
+    """A KITTI sequence's camera poses ``[N, 4, 4]`` laid onto the flat world: the real
+    horizontal path and heading, and the camera's pitch and roll relative to the road.
+
+    The world is a plane, the real road is not. Dropping only the height (and keeping the
+    pitch and roll measured against the sequence's first frame) would tilt the camera
+    against the flat ground wherever the real road climbs or leans, and make it travel off
+    its optical axis by the slope: several degrees on 09's and 10's hills (the translation's
+    vertical angle: std 3.2 and 3.4 deg against the real 0.5 and 0.9), a motion no car on a
+    road makes. So the pitch and roll are split into the road's (their Gaussian low-pass over
+    ``ROAD_TILT_SIGMA`` frames, about one second) and the car's (the rest: braking,
+    bumps); the flat camera keeps the car's (std 0.1-0.45 deg over 00-10).
+    """
+    T = _read_kitti_poses(name)
+    R = T[:, :3, :3]
+    # R = R_y(yaw) R_x(pitch) R_z(roll), the camera's y pointing down.
+    yaw = np.arctan2(R[:, 0, 2], R[:, 2, 2])
+    pitch = np.arcsin(np.clip(-R[:, 1, 2], -1.0, 1.0))
+    roll = np.arctan2(R[:, 1, 0], R[:, 1, 1])
+    pitch = pitch - _smooth(pitch, ROAD_TILT_SIGMA)
+    roll = roll - _smooth(roll, ROAD_TILT_SIGMA)
+    cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    z, o = np.zeros_like(pitch), np.ones_like(pitch)
+    R_x = np.stack([np.stack([o, z, z], -1), np.stack([z, cp, -sp], -1), np.stack([z, sp, cp], -1)], -2)
+    R_z = np.stack([np.stack([cr, -sr, z], -1), np.stack([sr, cr, z], -1), np.stack([z, z, o], -1)], -2)
+    flat = np.tile(np.eye(4), (len(T), 1, 1))
+    flat[:, :3, :3] = np.stack([_yaw_matrix(a) for a in yaw]) @ R_x @ R_z
+    flat[:, 0, 3], flat[:, 2, 3] = T[:, 0, 3], T[:, 2, 3]
+    flat.flags.writeable = False
+    return flat
+
+
 def _yaw_matrix(psi):
     c, s = np.cos(psi), np.sin(psi)
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
@@ -147,14 +193,18 @@ def _camera_path(cfg: WorldConfig, rng):
             T[f, 2, 3] = np.interp(sf, grid, xz[:, 1])
         return T, xz, grid
     name = cfg.trajectory.split(":", 1)[1]
-    poses = _read_kitti_poses(name)
+    poses = _flat_kitti_poses(name)
     if cfg.kitti_start + cfg.length > len(poses):
         raise ValueError(
             f"WorldConfig: kitti:{name} has {len(poses)} frames, cannot take {cfg.length} from {cfg.kitti_start}"
         )
     T = poses[cfg.kitti_start : cfg.kitti_start + cfg.length].copy()
-    T = np.linalg.inv(T[0]) @ T  # start at the origin
-    T[:, 1, 3] = 0.0  # flatten: the world is a plane, keep heading, pitch and roll
+    # Start at the origin, facing +z: undo the first frame's heading and position only, so
+    # that the ground stays the plane y = camera_height under every frame.
+    T_0 = np.eye(4)
+    T_0[:3, :3] = _yaw_matrix(np.arctan2(T[0, 0, 2], T[0, 2, 2]))
+    T_0[:3, 3] = T[0, :3, 3]
+    T = np.linalg.inv(T_0) @ T
     xz = T[:, [0, 2], 3]
     seg = np.linalg.norm(np.diff(xz, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])

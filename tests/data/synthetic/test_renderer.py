@@ -140,9 +140,18 @@ def test_bad_trajectory_and_indices():
 
 
 def _horizontal_steps(T):
-    """Per-frame distances and yaw increments of a trajectory's camera on the ground plane."""
+    """Per-frame distances on the ground plane and headings (of the optical axis, from the
+    first frame's) of a trajectory's camera, y pointing down."""
+    heading = np.unwrap(np.arctan2(T[:, 0, 2], T[:, 2, 2]))
+    return np.linalg.norm(np.diff(T[:, [0, 2], 3], axis=0), axis=1), heading - heading[0]
+
+
+def _vertical_angle(T):
+    """Degrees above (< 0) or below the optical axis that the camera travels, per pair
+    that moves at least 0.1 m."""
     rel = np.linalg.inv(T[:-1]) @ T[1:]
-    return np.linalg.norm(np.diff(T[:, [0, 2], 3], axis=0), axis=1), np.arctan2(rel[:, 0, 2], rel[:, 2, 2])
+    t = rel[:, :3, 3][np.linalg.norm(rel[:, :3, 3], axis=1) > 0.1]
+    return np.degrees(np.arctan2(t[:, 1], np.abs(t[:, 2])))
 
 
 def test_kitti_motion_follows_a_segment_of_the_splits_sequences():
@@ -156,11 +165,10 @@ def test_kitti_motion_follows_a_segment_of_the_splits_sequences():
         assert names <= set(KITTI_MOTION[split]) and len(names) > 1, names
         for d in drives[:3]:
             real = load_kitti_poses(d.config.trajectory.split(":")[1])[d.config.kitti_start:][:30]
-            real = np.linalg.inv(real[0]) @ real
-            real[:, 1, 3] = 0.0  # the world is a plane, from the segment's first camera
-            (speed, yaw), (speed_real, yaw_real) = _horizontal_steps(d.world.T_w_c), _horizontal_steps(real)
-            np.testing.assert_allclose(speed, speed_real, atol=1e-3)
-            np.testing.assert_allclose(yaw, yaw_real, atol=1e-3)
+            (speed, heading), (speed_real, heading_real) = _horizontal_steps(d.world.T_w_c), _horizontal_steps(real)
+            np.testing.assert_allclose(speed, speed_real, atol=1e-4)
+            np.testing.assert_allclose(heading, heading_real, atol=1e-6)
+            np.testing.assert_allclose(d.world.T_w_c[:, 1, 3], 0.0, atol=1e-9)  # on the plane
     assert set(KITTI_MOTION["train"]).isdisjoint(KITTI_MOTION["test"])  # the paper's split
     # Seeded: the same drive follows the same segment; procedural drives are untouched.
     assert kitti_segment("train", 100_003, 30) == kitti_segment("train", 100_003, 30)
@@ -171,6 +179,31 @@ def test_kitti_motion_follows_a_segment_of_the_splits_sequences():
         make_split("train", spec, motion="kitti", trajectory="kitti:09")
     with pytest.raises(ValueError, match="longer than KITTI sequence 10 \\(1201 frames\\)"):
         make_split("test", SplitSpec(drives=1, length=1300, height=8, width=8), motion="kitti")
+
+
+def test_kitti_motion_travels_along_the_optical_axis_as_a_car_on_its_road_does():
+    from sdjax.data.synthetic.world import load_kitti_poses
+
+    # KITTI 09's hills, laid onto the flat world without the road's slope taken out of the
+    # camera's pitch (the height dropped, the pitch and roll kept from the first frame),
+    # send the camera travelling several degrees off its axis: no car on a road does.
+    real = load_kitti_poses("09")[194:344]
+    naive = np.linalg.inv(real[0]) @ real
+    naive[:, 1, 3] = 0.0
+    assert np.abs(_vertical_angle(naive)).max() > 6.0
+    # The world keeps only the car's own pitching: within two degrees of the axis on every
+    # drive, and on the held-out drives no further off it than the real camera strays from
+    # its mounting angle on the same frames.
+    held_out = make_split("test", SplitSpec(drives=2, length=150, height=8, width=8), motion="kitti")
+    train = make_split("train", SplitSpec(drives=12, length=24, height=8, width=8), motion="kitti")
+    assert held_out[0].config.kitti_start == 194
+    for d in held_out + train:
+        angle = _vertical_angle(d.world.T_w_c)
+        assert np.abs(angle).max() < 2.0 and abs(angle.mean()) < 0.75, (d.config, angle.min(), angle.max())
+    for d in held_out:
+        start = d.config.kitti_start
+        mounted = _vertical_angle(load_kitti_poses(d.config.trajectory[6:])[start:start + d.length])
+        assert np.abs(_vertical_angle(d.world.T_w_c)).max() < np.abs(mounted - np.median(mounted)).max(), d.config
 
 
 def test_kitti_motion_spans_the_turns_and_both_test_sequences():
