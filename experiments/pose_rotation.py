@@ -18,6 +18,10 @@ For a run on the synthetic world (``sdjax train`` or ``sdjax demo``):
    prediction's scale). Per variant, the mean change of the total and of ``L_img`` against
    the prediction, and the share of snippets where the total is lower.
 
+Section 1 also says where the translation's direction goes wrong
+(``sdjax.evaluation.sideways_coupling``): the sideways error's std, its fit on the true yaw
+and on the yaw error (degrees of sideways error per degree), and what the fit leaves.
+
 A gain near 0 while the true pose (at the prediction's scale) lowers the objective means
 the network has not learned what the loss asks for (budget, data); a loss that does not
 prefer the true pose points at the loss. The true rotations with the predicted
@@ -37,18 +41,13 @@ import numpy as np
 
 from sdjax import losses
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
-from sdjax.evaluation import mean_odometry, relative_poses, rotation_gain
+from sdjax.evaluation import mean_odometry, relative_poses, rotation_gain, sideways_coupling, yaw_degrees
 from sdjax.jobs.evaluate import TrainedRun, synthetic_drives
 from sdjax.models import predict_pair_poses
 from sdjax.train.step import forward
 
 VARIANTS = ("prediction", "true rotation, predicted translation", "true rotation mirrored",
             "true pose at the predicted scale")
-
-
-def _yaw(T_rel: np.ndarray) -> np.ndarray:
-    """Degrees per pair about the camera's vertical axis."""
-    return np.degrees(np.arctan2(T_rel[:, 0, 2], T_rel[:, 2, 2]))
 
 
 def gains(run: TrainedRun, drives) -> list[dict]:
@@ -60,8 +59,9 @@ def gains(run: TrainedRun, drives) -> list[dict]:
         true_rel, pred_rel = relative_poses(gt), np.asarray(predict_pair_poses(run.model, run.params, images), np.float64)
         rows.append({"drive": name, "frames": drive.length, "rotation_gain": rotation_gain(true_rel, pred_rel),
                      "mean_odom_rotation_gain": rotation_gain(true_rel, mean_odometry(gt)),
-                     "true_yaw_deg_per_frame": float(np.abs(_yaw(true_rel)).mean()),
-                     "predicted_yaw_deg_per_frame": float(np.abs(_yaw(pred_rel)).mean())})
+                     "true_yaw_deg_per_frame": float(np.abs(yaw_degrees(true_rel)).mean()),
+                     "predicted_yaw_deg_per_frame": float(np.abs(yaw_degrees(pred_rel)).mean()),
+                     "sideways": sideways_coupling(true_rel, pred_rel)})
     return rows
 
 
@@ -121,10 +121,13 @@ def report(checkpoint, *, pose_drives: int, pose_frames: int, every: int) -> dic
 
 def markdown(r: dict) -> str:
     lines = [f"{r['checkpoint']} (step {r['step']}, motion {r['motion']})", "",
-             "| drive | frames | rotation gain | Mean Odom.'s | true yaw (deg/frame) | predicted yaw (deg/frame) |",
-             "|---|---|---|---|---|---|"]
+             "| drive | frames | rotation gain | Mean Odom.'s | true yaw (deg/frame) | predicted yaw (deg/frame) "
+             "| sideways error std (deg) | per deg of true yaw | per deg of yaw error | left |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {g['drive']} | {g['frames']} | {g['rotation_gain']:.3f} | {g['mean_odom_rotation_gain']:.3f} | "
-              f"{g['true_yaw_deg_per_frame']:.3f} | {g['predicted_yaw_deg_per_frame']:.3f} |" for g in r["gains"]]
+              f"{g['true_yaw_deg_per_frame']:.3f} | {g['predicted_yaw_deg_per_frame']:.3f} | "
+              f"{g['sideways']['error_std']:.2f} | {g['sideways']['per_true_yaw']:+.2f} | "
+              f"{g['sideways']['per_yaw_error']:+.2f} | {g['sideways']['residual_std']:.2f} |" for g in r["gains"]]
     lines += ["", "| poses (trained depth, training snippets) | total - prediction's | L_img - prediction's | total lower on |",
               "|---|---|---|---|"]
     lines += [f"| {name} | {v['total_change']:+.5f} | {v['img_change']:+.5f} | {100 * v['lower_share']:.0f} % of "

@@ -156,6 +156,47 @@ def rotation_gain(gt_rel: np.ndarray, pred_rel: np.ndarray) -> float:
     return float(np.sum(w_pred * w_gt) / norm) if norm > 1e-18 else float("nan")
 
 
+#: Below this many metres per frame a frame counts as stopped (KITTI drives at ~1 m/frame).
+STOPPED_M_PER_FRAME = 0.1
+
+def yaw_degrees(T_rel: np.ndarray) -> np.ndarray:
+    """``[..., 4, 4]`` transforms -> ``[...]`` their signed rotation about the camera's
+    vertical axis (y down), degrees."""
+    T_rel = np.asarray(T_rel, np.float64)
+    return np.degrees(np.arctan2(T_rel[..., 0, 2], T_rel[..., 2, 2]))
+
+
+def sideways_coupling(gt_rel: np.ndarray, pred_rel: np.ndarray) -> dict:
+    """Where a prediction's sideways travel goes wrong, over the adjacent pairs ``[N, 4, 4]``
+    where the camera moves (at least ``STOPPED_M_PER_FRAME``): the least-squares fit
+
+        sideways error = a * true yaw + b * yaw error + c  (degrees; the error predicted - true)
+
+    of the translation's horizontal angle off the optical axis (``atan2(t_x, |t_z|)``) on
+    the true yaw and the prediction's yaw error (``yaw_degrees``).
+
+    ``per_true_yaw`` (a): sideways error per degree of the true turn at the right rotation
+    (a net that swings its travel into or out of the turn); ``per_yaw_error`` (b): per
+    degree of yaw error, the trade of rotation for sideways travel that the flow of a
+    distant scene allows; ``offset`` (c); ``residual_std``, what the three leave of the
+    error's ``error_std``. A camera ahead of the car's rear axle truly travels into the
+    turn (KITTI: about 1.6-2 times the yaw): the fit is of the error, not of the travel.
+    NaN coefficients where the true yaw and the yaw error do not span the fit (no turn).
+    """
+    gt_rel, pred_rel = np.asarray(gt_rel, np.float64), np.asarray(pred_rel, np.float64)
+    moving = np.linalg.norm(gt_rel[:, :3, 3], axis=1) >= STOPPED_M_PER_FRAME
+    side = lambda T: np.degrees(np.arctan2(T[:, 0, 3], np.abs(T[:, 2, 3])))  # noqa: E731
+    gt, pred = gt_rel[moving], pred_rel[moving]
+    error, yaw = side(pred) - side(gt), yaw_degrees(gt)
+    A = np.stack([yaw, yaw_degrees(pred) - yaw, np.ones_like(yaw)], axis=1)
+    out = {"pairs": int(moving.sum()), "error_std": float(error.std()) if len(error) else float("nan")}
+    if len(error) < 4 or np.linalg.matrix_rank(A) < 3:
+        return out | dict.fromkeys(("per_true_yaw", "per_yaw_error", "offset", "residual_std"), float("nan"))
+    coef = np.linalg.lstsq(A, error, rcond=None)[0]
+    return out | {"per_true_yaw": float(coef[0]), "per_yaw_error": float(coef[1]), "offset": float(coef[2]),
+                  "residual_std": float(np.std(error - A @ coef))}
+
+
 #: The fewest poses a trajectory is scored on: one snippet of the paper's 5-frame ATE.
 MIN_POSES = 5
 
@@ -210,9 +251,6 @@ def mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
     return np.repeat(T[None], len(rel), axis=0)
 
 
-#: Below this many metres per frame a frame counts as stopped (KITTI drives at ~1 m/frame).
-STOPPED_M_PER_FRAME = 0.1
-
 
 def motion_statistics(trajectories) -> dict:
     """How trajectories move, frame to frame: one ``T_w_c [N, 4, 4]`` (N >= 2) or a list of
@@ -237,7 +275,7 @@ def motion_statistics(trajectories) -> dict:
         raise ValueError("motion_statistics: no trajectories")
     rel = np.concatenate(rels)
     speed = np.linalg.norm(rel[:, :3, 3], axis=1)
-    yaw = np.degrees(np.abs(np.arctan2(rel[:, 0, 2], rel[:, 2, 2])))
+    yaw = np.abs(yaw_degrees(rel))
     p50, p90, p99 = np.percentile(yaw, [50, 90, 99])
     t = rel[speed >= STOPPED_M_PER_FRAME, :3, 3]
     vertical = np.degrees(np.arctan2(t[:, 1], np.abs(t[:, 2])))

@@ -156,6 +156,31 @@ def test_rotation_gain_is_the_share_of_the_true_rotation():
     assert r["rotation_gain"] == pytest.approx(0.5, rel=1e-6)
 
 
+def test_sideways_coupling_recovers_a_known_swing_into_the_turn():
+    from sdjax.evaluation import sideways_coupling, yaw_degrees
+
+    gt_rel = relative_poses(GT09[0:81])  # real turns and KITTI's own travel into them
+    assert yaw_degrees(_yaw(np.radians(2.0))) == pytest.approx(2.0)  # turning right (+y down) is positive
+    right = sideways_coupling(gt_rel, gt_rel)
+    assert right["pairs"] == 80 and right["error_std"] == pytest.approx(0.0, abs=1e-9)
+    # A prediction that turns about 0.7 times as much and swings its travel 3 deg per deg of
+    # the true yaw and 5 per deg of its yaw error, 0.5 deg off: the fit gives back 3, 5, 0.5.
+    pred = gt_rel.copy()
+    yaw, side = yaw_degrees(gt_rel), np.degrees(np.arctan2(gt_rel[:, 0, 3], np.abs(gt_rel[:, 2, 3])))
+    for k in range(len(pred)):
+        yaw_error = -0.3 * yaw[k] + 0.2 * np.sin(1.7 * k)
+        pred[k, :3, :3] = cv2.Rodrigues(np.array([0.0, np.radians(yaw[k] + yaw_error), 0.0]))[0]
+        a = np.radians(side[k] + 3.0 * yaw[k] + 5.0 * yaw_error + 0.5 + 0.1 * (-1) ** k)
+        n = np.linalg.norm(gt_rel[k, [0, 2], 3])
+        pred[k, [0, 2], 3] = n * np.sin(a), n * np.cos(a)
+    fit = sideways_coupling(gt_rel, pred)
+    assert fit["per_true_yaw"] == pytest.approx(3.0, abs=0.05) and fit["per_yaw_error"] == pytest.approx(5.0, abs=0.1)
+    assert fit["offset"] == pytest.approx(0.5, abs=0.05) and fit["residual_std"] == pytest.approx(0.1, abs=0.02)
+    # A straight drive cannot tell the two apart.
+    straight = relative_poses(chain(np.stack([_translation([0.0, 0.0, 1.0])] * 8)))
+    assert np.isnan(sideways_coupling(straight, straight)["per_true_yaw"])
+
+
 def test_evaluate_pose_refuses_what_it_cannot_score():
     with pytest.raises(ValueError, match="4 poses; at least 5"):
         evaluate_pose(GT09[:4], relative_poses(GT09[:4]))

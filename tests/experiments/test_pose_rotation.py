@@ -24,6 +24,8 @@ def test_the_gains_and_the_objective_at_the_true_rotation(trained_tiny, tmp_path
     true_rel = np.linalg.inv(first.world.T_w_c[:-1].astype(np.float64)) @ first.world.T_w_c[1:].astype(np.float64)
     yaw = np.degrees(np.abs(np.arctan2(true_rel[:, 0, 2], true_rel[:, 2, 2]))).mean()
     assert r["gains"][1]["true_yaw_deg_per_frame"] == pytest.approx(yaw, rel=1e-6)
+    # The sideways fit is of the drive's moving pairs: every pair of a procedural drive.
+    assert r["gains"][1]["sideways"]["pairs"] == d.frames_per_drive - 1
     o = r["objective"]
     snippets = sum(len(range(1, d.frames_per_drive - 1, 3)) for _ in range(d.train_drives))
     assert all(v["snippets"] == snippets for v in o.values())
@@ -32,7 +34,7 @@ def test_the_gains_and_the_objective_at_the_true_rotation(trained_tiny, tmp_path
     # +0.021 against +0.010 on the learned run, whose translations make up for its rotations).
     assert o["true rotation mirrored"]["total_change"] > o["true rotation, predicted translation"]["total_change"]
     out = capsys.readouterr().out
-    assert "| held-out 1 | 12 |" in out and "| true rotation mirrored |" in out
+    assert "| held-out 1 | 12 |" in out and "| true rotation mirrored |" in out and "per deg of yaw error" in out
 
 
 def test_bad_arguments_are_named(tmp_path, capsys):
