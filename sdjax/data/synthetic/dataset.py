@@ -9,7 +9,7 @@ import numpy as np
 from sdjax import geometry as G
 from sdjax.data.synthetic.noise import noisy_semantics
 from sdjax.data.synthetic.renderer import kitti_intrinsics, render_frame
-from sdjax.data.synthetic.world import WorldConfig, _read_kitti_poses, make_world
+from sdjax.data.synthetic.world import WorldConfig, _heading, _read_kitti_poses, make_world
 
 #: Seed offsets of the splits: drive ``i`` of a split has seed ``SPLIT_SEEDS[split] + i``,
 #: so train, val and test never share a world.
@@ -103,7 +103,7 @@ class SplitSpec:
 def _segment_turn(poses: np.ndarray, length: int) -> np.ndarray:
     """Mean absolute yaw (rad per frame) of every ``length``-frame segment of ``poses``."""
     rel = np.linalg.inv(poses[:-1]) @ poses[1:]
-    yaw = np.abs(np.arctan2(rel[:, 0, 2], rel[:, 2, 2]))
+    yaw = np.abs(_heading(rel))
     c = np.concatenate([[0.0], np.cumsum(yaw)])
     return (c[length - 1:] - c[: len(c) - length + 1]) / (length - 1)
 

@@ -151,7 +151,7 @@ def _flat_kitti_poses(name: str) -> np.ndarray:
     T = _read_kitti_poses(name)
     R = T[:, :3, :3]
     # R = R_y(yaw) R_x(pitch) R_z(roll), the camera's y pointing down.
-    yaw = np.arctan2(R[:, 0, 2], R[:, 2, 2])
+    yaw = _heading(R)
     pitch = np.arcsin(np.clip(-R[:, 1, 2], -1.0, 1.0))
     roll = np.arctan2(R[:, 1, 0], R[:, 1, 1])
     pitch = pitch - _smooth(pitch, ROAD_TILT_SIGMA)
@@ -165,6 +165,12 @@ def _flat_kitti_poses(name: str) -> np.ndarray:
     flat[:, 0, 3], flat[:, 2, 3] = T[:, 0, 3], T[:, 2, 3]
     flat.flags.writeable = False
     return flat
+
+
+def _heading(T: np.ndarray) -> np.ndarray:
+    """``[..., 3+, 3+]`` rotations (or transforms) -> ``[...]`` their angle about the camera's
+    vertical axis (y down), radians: the inverse of ``_yaw_matrix``."""
+    return np.arctan2(T[..., 0, 2], T[..., 2, 2])
 
 
 def _yaw_matrix(psi):
@@ -202,7 +208,7 @@ def _camera_path(cfg: WorldConfig, rng):
     # Start at the origin, facing +z: undo the first frame's heading and position only, so
     # that the ground stays the plane y = camera_height under every frame.
     T_0 = np.eye(4)
-    T_0[:3, :3] = _yaw_matrix(np.arctan2(T[0, 0, 2], T[0, 2, 2]))
+    T_0[:3, :3] = _yaw_matrix(_heading(T[0]))
     T_0[:3, 3] = T[0, :3, 3]
     T = np.linalg.inv(T_0) @ T
     xz = T[:, [0, 2], 3]
