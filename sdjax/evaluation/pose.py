@@ -159,6 +159,7 @@ def rotation_gain(gt_rel: np.ndarray, pred_rel: np.ndarray) -> float:
 #: Below this many metres per frame a frame counts as stopped (KITTI drives at ~1 m/frame).
 STOPPED_M_PER_FRAME = 0.1
 
+
 def yaw_degrees(T_rel: np.ndarray) -> np.ndarray:
     """``[..., 4, 4]`` transforms -> ``[...]`` their signed rotation about the camera's
     vertical axis (y down), degrees."""
@@ -249,7 +250,6 @@ def mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
         w = jax.vmap(so3_log)(jnp.asarray(rel[:, :3, :3], jnp.float64)).mean(0)
         T[:3, :3] = np.asarray(so3_exp(w))
     return np.repeat(T[None], len(rel), axis=0)
-
 
 
 def motion_statistics(trajectories) -> dict:
