@@ -147,6 +147,8 @@ class TrainConfig:
     b2: float = 0.99
     eps: float = 1e-8
     lr_schedule: str = "constant"
+    # The pose network's learning rate as a multiple of ``lr`` (the paper: one rate, 1.0).
+    pose_lr_factor: float = 1.0
     # The two networks, the loss and the data.
     depth: DepthNetConfig = DepthNetConfig()
     pose: PoseNetConfig = PoseNetConfig()
@@ -171,6 +173,8 @@ class TrainConfig:
             raise ValueError(f"config seed: must be an integer >= 0, got {self.seed!r}")
         if self.height > MAX_SIZE or self.width > MAX_SIZE:
             raise ValueError(f"config height x width: at most {MAX_SIZE} a side, got {self.height} x {self.width}")
+        if not (self.pose_lr_factor > 0 and math.isfinite(self.pose_lr_factor)):
+            raise ValueError(f"config pose_lr_factor: must be positive and finite, got {self.pose_lr_factor}")
         if not (0 <= self.b1 < 1 and 0 <= self.b2 < 1):
             raise ValueError(f"config b1, b2: must lie in [0, 1), got {self.b1}, {self.b2}")
         if not (self.eps > 0 and math.isfinite(self.eps)):

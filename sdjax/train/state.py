@@ -34,17 +34,29 @@ class TrainState:
 
 def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
     """Adam with the config's betas and epsilon, at a constant or cosine-decayed learning
-    rate.
+    rate; the pose network's at ``pose_lr_factor`` times the depth network's.
 
-    Equal settings give the same object, so that ``make_train_step`` finds the step it
-    already traced for them."""
-    return _adam(config.lr, config.steps if config.lr_schedule == "cosine" else None, config.b1, config.b2, config.eps)
+    At a factor of 1 this is one ``optax.adam`` over both networks (the paper's), otherwise
+    an ``optax.multi_transform`` of two, labelled by network. Equal settings give the same
+    object, so that ``make_train_step`` finds the step it already traced for them."""
+    cosine_steps = config.steps if config.lr_schedule == "cosine" else None
+    return _adam(config.lr, cosine_steps, config.b1, config.b2, config.eps, config.pose_lr_factor)
+
+
+def _by_network(params):
+    return {name: jax.tree.map(lambda _: name, sub) for name, sub in params.items()}
 
 
 @functools.lru_cache(maxsize=32)
-def _adam(lr: float, cosine_steps: int | None, b1: float, b2: float, eps: float) -> optax.GradientTransformation:
-    schedule = lr if cosine_steps is None else optax.cosine_decay_schedule(lr, cosine_steps)
-    return optax.adam(schedule, b1=b1, b2=b2, eps=eps)
+def _adam(lr: float, cosine_steps: int | None, b1: float, b2: float, eps: float,
+          pose_factor: float = 1.0) -> optax.GradientTransformation:
+    def adam(rate):
+        schedule = rate if cosine_steps is None else optax.cosine_decay_schedule(rate, cosine_steps)
+        return optax.adam(schedule, b1=b1, b2=b2, eps=eps)
+
+    if pose_factor == 1.0:
+        return adam(lr)
+    return optax.multi_transform({"depth": adam(lr), "pose": adam(lr * pose_factor)}, _by_network)
 
 
 def build_model(config: TrainConfig) -> tuple[Model, dict]:

@@ -115,3 +115,20 @@ def test_adams_epsilon_is_the_configs():
         opt = make_optimizer(override(TINY, [f"eps={eps}", "lr=1.0"]))
         update, _ = opt.update({"w": g}, opt.init(params), params)
         np.testing.assert_allclose(-update["w"], g / (g + eps), rtol=1e-5)
+
+
+def test_pose_lr_factor_scales_only_the_pose_networks_steps():
+    # Adam's first step moves every weight by lr (sign of its gradient): with the factor,
+    # the pose network's by factor x lr and the depth network's still by lr.
+    from sdjax.config import override
+
+    params = {"depth": {"w": jnp.zeros(3)}, "pose": {"head": {"w": jnp.zeros(2)}}}
+    grads = {"depth": {"w": jnp.asarray([1.0, -2.0, 3.0])}, "pose": {"head": {"w": jnp.asarray([-1.0, 0.5])}}}
+    for factor in (1.0, 3.0):
+        opt = make_optimizer(override(TINY, [f"pose_lr_factor={factor}", "lr=0.01"]))
+        update, _ = opt.update(grads, opt.init(params), params)
+        np.testing.assert_allclose(update["depth"]["w"], -0.01 * np.sign(grads["depth"]["w"]), rtol=1e-5)
+        np.testing.assert_allclose(update["pose"]["head"]["w"], -0.01 * factor * np.sign(grads["pose"]["head"]["w"]),
+                                   rtol=1e-5)
+    with pytest.raises(ValueError, match="pose_lr_factor"):
+        override(TINY, ["pose_lr_factor=0"])
