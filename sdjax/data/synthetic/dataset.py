@@ -9,7 +9,7 @@ import numpy as np
 from sdjax import geometry as G
 from sdjax.data.synthetic.noise import noisy_semantics
 from sdjax.data.synthetic.renderer import kitti_intrinsics, render_frame
-from sdjax.data.synthetic.world import WorldConfig, _heading, _read_kitti_poses, make_world
+from sdjax.data.synthetic.world import WorldConfig, heading, load_kitti_poses, make_world
 
 #: Seed offsets of the splits: drive ``i`` of a split has seed ``SPLIT_SEEDS[split] + i``,
 #: so train, val and test never share a world.
@@ -103,7 +103,7 @@ class SplitSpec:
 def _segment_turn(poses: np.ndarray, length: int) -> np.ndarray:
     """Mean absolute yaw (rad per frame) of every ``length``-frame segment of ``poses``."""
     rel = np.linalg.inv(poses[:-1]) @ poses[1:]
-    yaw = np.abs(_heading(rel))
+    yaw = np.abs(heading(rel))
     c = np.concatenate([[0.0], np.cumsum(yaw)])
     return (c[length - 1:] - c[: len(c) - length + 1]) / (length - 1)
 
@@ -122,7 +122,7 @@ def kitti_segment(split: str, seed: int, length: int, *, stratum: tuple[int, int
     handful of uniform draws all come from straight road, which most of KITTI is).
     ``sequence``: from that one of the split's sequences only.
     """
-    every = {n: _read_kitti_poses(n) for n in KITTI_MOTION[split]}
+    every = {n: load_kitti_poses(n) for n in KITTI_MOTION[split]}
     shortest = min(every, key=lambda n: len(every[n]))
     if length > len(every[shortest]):
         raise ValueError(f"make_split: {length} frames per drive is longer than KITTI sequence "

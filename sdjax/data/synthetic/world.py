@@ -151,7 +151,7 @@ def _flat_kitti_poses(name: str) -> np.ndarray:
     T = _read_kitti_poses(name)
     R = T[:, :3, :3]
     # R = R_y(yaw) R_x(pitch) R_z(roll), the camera's y pointing down.
-    yaw = _heading(R)
+    yaw = heading(R)
     pitch = np.arcsin(np.clip(-R[:, 1, 2], -1.0, 1.0))
     roll = np.arctan2(R[:, 1, 0], R[:, 1, 1])
     pitch = pitch - _smooth(pitch, ROAD_TILT_SIGMA)
@@ -167,7 +167,7 @@ def _flat_kitti_poses(name: str) -> np.ndarray:
     return flat
 
 
-def _heading(T: np.ndarray) -> np.ndarray:
+def heading(T: np.ndarray) -> np.ndarray:
     """``[..., 3+, 3+]`` rotations (or transforms) -> ``[...]`` their angle about the camera's
     vertical axis (y down), radians: the inverse of ``_yaw_matrix``."""
     return np.arctan2(T[..., 0, 2], T[..., 2, 2])
@@ -186,15 +186,15 @@ def _camera_path(cfg: WorldConfig, rng):
         amp = rng.uniform(0.05, 0.25, size=2) * rng.choice([-1, 1], size=2)
         per = rng.uniform(60, 160, size=2)
         ph = rng.uniform(0, 2 * np.pi, size=2)
-        heading = lambda x: amp[0] * np.sin(2 * np.pi * x / per[0] + ph[0]) + amp[1] * np.sin(2 * np.pi * x / per[1] + ph[1])  # noqa: E731
+        psi_at = lambda x: amp[0] * np.sin(2 * np.pi * x / per[0] + ph[0]) + amp[1] * np.sin(2 * np.pi * x / per[1] + ph[1])  # noqa: E731
         grid = np.arange(-150.0, s[-1] + 150.0, 0.5)
-        psi = heading(grid)
+        psi = psi_at(grid)
         step = np.stack([np.sin(psi), np.cos(psi)], -1) * 0.5
         xz = np.cumsum(step, 0)
         xz -= np.array([np.interp(0.0, grid, xz[:, 0]), np.interp(0.0, grid, xz[:, 1])])
         T = np.tile(np.eye(4), (cfg.length, 1, 1))
         for f, sf in enumerate(s):
-            T[f, :3, :3] = _yaw_matrix(heading(sf))
+            T[f, :3, :3] = _yaw_matrix(psi_at(sf))
             T[f, 0, 3] = np.interp(sf, grid, xz[:, 0])
             T[f, 2, 3] = np.interp(sf, grid, xz[:, 1])
         return T, xz, grid
@@ -208,7 +208,7 @@ def _camera_path(cfg: WorldConfig, rng):
     # Start at the origin, facing +z: undo the first frame's heading and position only, so
     # that the ground stays the plane y = camera_height under every frame.
     T_0 = np.eye(4)
-    T_0[:3, :3] = _yaw_matrix(_heading(T[0]))
+    T_0[:3, :3] = _yaw_matrix(heading(T[0]))
     T_0[:3, 3] = T[0, :3, 3]
     T = np.linalg.inv(T_0) @ T
     xz = T[:, [0, 2], 3]
