@@ -167,18 +167,15 @@ class TrainConfig:
                 f"config height x width: the networks halve each side seven times and need at least "
                 f"{MIN_SIZE} x {MIN_SIZE}, got {self.height} x {self.width}"
             )
-        if not (self.lr > 0 and math.isfinite(self.lr)):
-            raise ValueError(f"config lr: must be positive and finite, got {self.lr}")
+        for name in ("lr", "pose_lr_factor", "eps"):
+            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
+                raise ValueError(f"config {name}: must be positive and finite, got {getattr(self, name)}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"config seed: must be an integer >= 0, got {self.seed!r}")
         if self.height > MAX_SIZE or self.width > MAX_SIZE:
             raise ValueError(f"config height x width: at most {MAX_SIZE} a side, got {self.height} x {self.width}")
-        if not (self.pose_lr_factor > 0 and math.isfinite(self.pose_lr_factor)):
-            raise ValueError(f"config pose_lr_factor: must be positive and finite, got {self.pose_lr_factor}")
         if not (0 <= self.b1 < 1 and 0 <= self.b2 < 1):
             raise ValueError(f"config b1, b2: must lie in [0, 1), got {self.b1}, {self.b2}")
-        if not (self.eps > 0 and math.isfinite(self.eps)):
-            raise ValueError(f"config eps: must be positive and finite, got {self.eps}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"config lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
         if self.data.semantics != "none" and self.depth.semantic_encoder and self.depth.num_classes != NUM_CLASSES:
