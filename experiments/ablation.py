@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sdjax import hostmem
 from sdjax.config import load_config
 from sdjax.jobs import eval_depth, eval_pose
 from sdjax.train import train
@@ -123,6 +124,7 @@ def main() -> None:
     p.add_argument("--variants", nargs="*", choices=list(VARIANTS), default=list(VARIANTS),
                    help="run only these (the table covers every finished run in --workdir)")
     args = p.parse_args()
+    hostmem.reexec()  # huge pages for XLA's buffers (sdjax.hostmem), as `sdjax train`
     workdir = Path(args.workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     runs = [(name, s) for name in args.variants for s in range(args.seeds)]

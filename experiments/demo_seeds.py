@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdjax import jobs
+from sdjax import hostmem, jobs
 from sdjax.config import load_config
 from sdjax.jobs.demo import baselines
 
@@ -126,6 +126,8 @@ def main(argv=None) -> int:
     ap.add_argument("--pose-drives", type=int, default=1, help="held-out pose drives (default: 1, as sdjax demo)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
+    if argv is None:  # a command, not a test: huge pages for XLA's buffers (sdjax.hostmem), as `sdjax train`
+        hostmem.reexec()
     if any(s < 0 for s in args.seeds) or len(set(args.seeds)) != len(args.seeds):
         ap.error(f"--seeds: expected distinct integers >= 0, got {args.seeds}")
     if args.steps is not None and args.steps < 1:

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sdjax import hostmem
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from demo_seeds import run_seed, train_minutes  # noqa: E402
 
@@ -129,6 +131,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="training steps per run (default: the config's, 1200)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
+    if argv is None:  # a command, not a test: huge pages for XLA's buffers (sdjax.hostmem), as `sdjax train`
+        hostmem.reexec()
     if any(s < 0 for s in args.seeds) or len(set(args.seeds)) != len(args.seeds):
         ap.error(f"--seeds: expected distinct integers >= 0, got {args.seeds}")
     if args.steps is not None and args.steps < 1:

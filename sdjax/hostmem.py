@@ -14,13 +14,13 @@ under ``never`` not at all): the same step then takes 1,400-3,250 faults
 still goes back to the system after each step.
 
 glibc reads its tunables once, when the process starts, so the setting has to be in the
-environment of a fresh process: ``sdjax``'s command line and ``experiments/bench.py``
-call ``reexec()`` first thing, which starts the same command again with it when it is
-missing (once; ``SDJAX_HUGE_PAGES=0`` turns it off). A notebook or script sets it in the
-environment it is launched from. Keeping freed memory in the process instead
-(``mallopt``: one arena, no ``mmap``, no trimming) was measured as fast but let a
-repeated call's heap grow by its buffer's size every few calls (fragmentation): not safe
-for a long run.
+environment of a fresh process: ``sdjax``'s command line, ``experiments/bench.py`` and the
+experiment scripts that train call ``reexec()`` first thing, which starts the same command
+again with it when it is missing (once; ``SDJAX_HUGE_PAGES=0`` turns it off). A notebook
+or another script sets it in the environment it is launched from. Keeping freed memory
+in the process instead (``mallopt``: one arena, no ``mmap``, no trimming) was measured as
+fast but let a repeated call's heap grow by its buffer's size every few calls
+(fragmentation): not safe for a long run.
 """
 
 from __future__ import annotations
