@@ -24,15 +24,14 @@ from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.jobs.evaluate import TrainedRun, eval_depth, eval_pose, pose_headline, save_json, synthetic_drives
 from sdjax.outputs import Outputs
-from sdjax.train import train
+from sdjax.train import health, train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
 
 
-def _loss_curve(metrics_path: Path, out: Path) -> Path:
-    """The training diagnostics of ``metrics.jsonl``: the weighted loss terms, the pose
-    net's translation direction (``pose_axis_angle``, ~0 for a forward-driving camera,
+def _loss_curve(rows: list[dict], out: Path) -> Path:
+    """The training diagnostics of ``metrics.jsonl``'s rows: the weighted loss terms, the
+    pose net's translation direction (``pose_axis_angle``, ~0 for a forward-driving camera,
     ~90 in the sideways basin) and the depth-range and auto-mask fractions."""
-    rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
     steps = np.array([r["step"] for r in rows])
     series = lambda k: np.array([r.get(k, np.nan) for r in rows], float)  # noqa: E731
     fig = Figure(figsize=(13, 3), dpi=110)
@@ -123,11 +122,14 @@ def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
                      pose_frames=pose_frames, run=run)
     constant, mean_odom = base["depth"], base["pose"]
     save_json(workdir / "baselines.json", base)
-    curve = _loss_curve(workdir / "metrics.jsonl", figures / "loss.png")
+    rows = [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    curve = _loss_curve(rows, figures / "loss.png")
+    warned = health(rows, after=config.loss.automask_warmup)
     gain = 1 - depth["abs_rel"] / constant["abs_rel"]
     follows = [_follows(d) for d, _ in run.test_drives(drives=pose_drives, frames=pose_frames)]
     (workdir / "report.md").write_text(_render(config, last, train_s, depth, constant, pose, mean_odom, gain,
-                                               depth_drives, depth_frames, pose_frames, curve, workdir, follows))
+                                               depth_drives, depth_frames, pose_frames, curve, workdir, follows,
+                                               warned))
     return workdir / "report.md"
 
 
@@ -165,7 +167,7 @@ def _follows(drive) -> str:
 
 
 def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth_drives, depth_frames, pose_frames,
-            curve, workdir, follows) -> str:
+            curve, workdir, follows, warned) -> str:
     rel = lambda p: Path(p).resolve().relative_to(workdir.resolve()).as_posix()  # noqa: E731
     if len(follows) == 1:
         drives = f"One held-out drive of {pose_frames} frames"
@@ -208,6 +210,7 @@ def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth
               "Left: the loss terms; middle: the pose net's translation direction; right: the fraction of pixels "
               "at the depth network's floor and ceiling and the auto-mask's kept fraction (all in `metrics.jsonl` "
               "and TensorBoard).", "",
+              *(line for w in warned for line in (f"**Warning** (`sdjax.train.watch`): {w}", "")),
               "Reproduce: `sdjax demo --workdir DIR` (the same config: `sdjax train --config synthetic_small`, then "
               "`sdjax eval depth` and `sdjax eval pose` with `--checkpoint DIR`).", ""]
     return "\n".join(lines)

@@ -6,9 +6,10 @@ from sdjax.train.distributed import ProcessFailed, launch_local, mesh, replicate
 from sdjax.train.loop import Interrupted, train
 from sdjax.train.state import TrainState, build_model, create, make_optimizer
 from sdjax.train.step import NonFiniteError, check_finite, forward, make_train_step, train_step
+from sdjax.train.watch import TrainingHealthWarning, health
 
 __all__ = [
-    "Checkpoints", "Interrupted", "NonFiniteError", "ProcessFailed", "TrainState", "build_model", "check_finite",
-    "create", "forward", "launch_local", "load_trained", "make_optimizer", "make_train_step", "mesh", "replicate",
-    "shard", "shard_batch", "train", "train_step",
+    "Checkpoints", "Interrupted", "NonFiniteError", "ProcessFailed", "TrainState", "TrainingHealthWarning",
+    "build_model", "check_finite", "create", "forward", "health", "launch_local", "load_trained", "make_optimizer",
+    "make_train_step", "mesh", "replicate", "shard", "shard_batch", "train", "train_step",
 ]

@@ -55,6 +55,7 @@ from sdjax.train.distributed import (anyone, is_primary, local_copy, mesh, own_n
                                      shard_batch, single_process)
 from sdjax.train.state import create, make_optimizer
 from sdjax.train.step import check_finite, make_train_step
+from sdjax.train.watch import Watch
 from sdjax.visual import depth_colour, to_uint8, write_rgb
 
 
@@ -358,6 +359,9 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
     rows = None if alone else process_rows(config.batch_size)
     batches = Prefetcher(source, range(start, config.steps), config.batch_size, depth=config.runtime.prefetch, rows=rows)
     pending = _Pending()
+    watch = Watch(after=config.loss.automask_warmup)
+    for row in logged:  # a resumed run is checked from its first step, so its warnings are given again
+        watch.update(row, emit=primary)
     try:
         with metrics_path.open("a") if primary else contextlib.nullcontext() as log:
             for k, host_batch in batches:
@@ -384,6 +388,7 @@ def _train(config: TrainConfig, workdir: Path, *, show_progress: bool, source, i
                         log.flush()
                         for name, v in values.items():
                             writer.add_scalar(f"train/{name}", v, step)
+                        watch.update(last, emit=True)
                         bar.set_postfix(loss=f"{values['loss']:.4f}", sps=f"{values['steps_per_s']:.2f}")
                 if image_now and primary:
                     depth = predict_depths(model, local_copy(state.params), picture["images"][:, 1],
