@@ -18,6 +18,7 @@ import argparse
 import dataclasses
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -27,6 +28,9 @@ from sdjax import hostmem
 from sdjax.config import load_config
 from sdjax.jobs import eval_depth, eval_pose
 from sdjax.train import train
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from demo_seeds import as_command  # noqa: E402
 
 #: name -> (loss terms, semantic encoder). L_img includes the mask M, as in the paper.
 VARIANTS = {
@@ -148,4 +152,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(as_command(main, "ablation"))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ import numpy as np
 from sdjax import hostmem, jobs
 from sdjax.config import load_config
 from sdjax.jobs.demo import baselines
+from sdjax.train import Interrupted
 
 #: Columns: (header, source file, key path, lower is better).
 COLUMNS = (
@@ -115,6 +117,17 @@ def render(numbers: dict) -> str:
     return "\n".join(lines)
 
 
+def as_command(main, name: str) -> int:
+    """``main()``'s exit status, run as a command: a Ctrl-C or SIGTERM while a run trains
+    (``Interrupted``, raised once its checkpoint is saved) ends in one line and the shell's
+    code (130, 143) instead of a traceback; the same command then resumes."""
+    try:
+        return main()
+    except Interrupted as e:
+        print(f"{name}: {e}; the same command resumes from it", file=sys.stderr)
+        return e.exit_code
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -149,4 +162,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(as_command(main, "demo_seeds"))

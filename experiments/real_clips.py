@@ -44,7 +44,7 @@ from sdjax.jobs import clips as C
 from sdjax.train import load_trained, train
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from demo_seeds import train_minutes  # noqa: E402
+from demo_seeds import as_command, train_minutes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "kitti_real"
@@ -259,4 +259,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(as_command(main, "real_clips"))

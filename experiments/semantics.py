@@ -34,7 +34,7 @@ import numpy as np
 from sdjax import hostmem
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from demo_seeds import run_seed, train_minutes  # noqa: E402
+from demo_seeds import as_command, run_seed, train_minutes  # noqa: E402
 
 #: Row name -> the overrides of the main job's config.
 ROWS = {
@@ -162,4 +162,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(as_command(main, "semantics"))
