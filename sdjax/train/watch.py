@@ -51,7 +51,7 @@ class Watch:
                  at_bound: float = AT_BOUND):
         self.after, self.window, self.axis_deg, self.at_bound = int(after), int(window), axis_deg, at_bound
         self.rows: list[dict] = []
-        self.given: dict[str, str] = {}
+        self.given: set[str] = set()
 
     def update(self, row: dict, *, emit: bool = False) -> list[str]:
         """Adds one logged row (``step`` and the diagnostics); the new warnings' messages."""
@@ -62,7 +62,8 @@ class Watch:
         new = {}
         for kind, message in self._check(step).items():
             if kind not in self.given:
-                new[kind] = self.given[kind] = message
+                self.given.add(kind)
+                new[kind] = message
         if emit:
             for message in new.values():
                 warnings.warn(message, TrainingHealthWarning, stacklevel=2)
