@@ -65,6 +65,13 @@ class DataConfig:
     # (images, semantics and K), colour jitter of the network inputs.
     flip: bool = True
     color_jitter: bool = True
+    # sdjax's turn augmentation (not the paper's; sdjax.data.augment.turn_snippet): with
+    # probability 1/2 a snippet is re-imaged by a camera that yaws up to this many degrees
+    # per frame more (uniform, either way) about its own centre; 0 = off.
+    turn_degrees: float = 0.0
+    # ... reached over this many steps: the largest turn grows linearly from 0 (0 = from
+    # the first step).
+    turn_ramp: int = 0
     # "raise": stop at the first unreadable file; "skip": skip such snippets, count them
     # and report the count at the end of the run.
     on_error: str = "raise"
@@ -85,6 +92,11 @@ class DataConfig:
             raise ValueError(f"config data.semantic_noise: must be a finite number >= 0, got {self.semantic_noise}")
         if self.layout not in ("raw", "odometry"):
             raise ValueError(f"config data.layout: expected 'raw' or 'odometry', got {self.layout!r}")
+        if not (0 <= self.turn_degrees <= 30 and math.isfinite(self.turn_degrees)):
+            raise ValueError(f"config data.turn_degrees: must be a number of degrees per frame in [0, 30], "
+                             f"got {self.turn_degrees}")
+        if not (isinstance(self.turn_ramp, int) and self.turn_ramp >= 0):
+            raise ValueError(f"config data.turn_ramp: must be a whole number of steps >= 0, got {self.turn_ramp!r}")
         if self.on_error not in ("raise", "skip"):
             raise ValueError(f"config data.on_error: expected 'raise' or 'skip', got {self.on_error!r}")
         if self.semantics not in SEMANTICS:

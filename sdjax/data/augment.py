@@ -1,4 +1,5 @@
-"""Monodepth2's augmentation of a snippet: horizontal flip (with K) and colour jitter."""
+"""Monodepth2's augmentation of a snippet: horizontal flip (with K) and colour jitter; and
+sdjax's turn: the snippet as seen by a camera that also yaws at a constant rate."""
 
 from __future__ import annotations
 
@@ -44,14 +45,63 @@ def flip_snippet(images: np.ndarray, semantics: np.ndarray, K: np.ndarray):
     return images[..., ::-1, :].copy(), semantics[..., ::-1].copy(), K
 
 
-def augment(images, semantics, K, rng: np.random.Generator, *, flip: bool, jitter: bool) -> dict:
+def yaw_matrix(degrees: float) -> np.ndarray:
+    """``[3, 3]`` rotation by ``degrees`` about the camera's y axis (down): a turn to the
+    right for positive angles (x right, z forward)."""
+    a = np.deg2rad(degrees)
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+
+
+def turn_snippet(images: np.ndarray, semantics: np.ndarray, K: np.ndarray, degrees_per_frame: float):
+    """The snippet seen by a camera that turns ``degrees_per_frame`` more per frame about its
+    own centre: ``images [F, H, W, 3]``, ``semantics [F, H, W]``, K ``[3, 3]``.
+
+    Frame ``k`` (the target is the middle one, ``c = F // 2``) is re-imaged by a camera turned
+    by ``degrees_per_frame * (k - c)`` (``yaw_matrix``). A rotation about the centre moves
+    pixels by the homography ``K R K^-1`` whatever the depth, so the result is the video of
+    the same scene and the same translations with the relative rotations changed exactly:
+    the pose that explains source ``k`` is ``R_k @ T_src_tgt`` with ``R_k =
+    yaw_matrix(degrees_per_frame * (k - c))`` (returned as ``[F, 3, 3]``). Images are
+    resampled bilinearly, labels by nearest neighbour, the border replicated (as
+    ``sdjax.sampling``); the target frame is returned unchanged.
+
+    Not in the paper or its bases (sdjax's option ``data.turn_degrees``): the synthetic drives
+    turn less and less often than the held-out KITTI ones, and a pose net trained on a few of
+    them under-turns (docs/world.md); this gives it every yaw rate up to the option's.
+    """
+    F, H, W = semantics.shape
+    c = F // 2
+    K64 = np.asarray(K, np.float64)
+    out_images, out_labels, rotations = images.copy(), semantics.copy(), []
+    for k in range(F):
+        R = yaw_matrix(degrees_per_frame * (k - c))
+        rotations.append(R)
+        if k == c:
+            continue
+        homography = K64 @ R @ np.linalg.inv(K64)
+        out_images[k] = cv2.warpPerspective(images[k], homography, (W, H), flags=cv2.INTER_LINEAR,
+                                            borderMode=cv2.BORDER_REPLICATE)
+        # float32 carries every label exactly (OpenCV does not warp int32 maps).
+        out_labels[k] = cv2.warpPerspective(semantics[k].astype(np.float32), homography, (W, H),
+                                            flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+    return out_images, out_labels, np.stack(rotations)
+
+
+def augment(images, semantics, K, rng: np.random.Generator, *, flip: bool, jitter: bool,
+            turn_degrees: float = 0.0) -> dict:
     """Monodepth2's augmentation of one snippet: each with probability 1/2, a horizontal flip
-    (images, semantics, K) and a colour jitter of the network inputs only."""
+    (images, semantics, K) and a colour jitter of the network inputs only; with
+    ``turn_degrees > 0``, also with probability 1/2, a turn (``turn_snippet``) at a yaw rate
+    drawn uniformly from ``[-turn_degrees, turn_degrees]`` per frame, after the flip."""
     do_flip, do_jitter = rng.random() < 0.5, rng.random() < 0.5
     factors = dict(brightness=rng.uniform(1 - BRIGHTNESS, 1 + BRIGHTNESS),
                    contrast=rng.uniform(1 - CONTRAST, 1 + CONTRAST),
                    saturation=rng.uniform(1 - SATURATION, 1 + SATURATION), hue=rng.uniform(-HUE, HUE))
     if flip and do_flip:
         images, semantics, K = flip_snippet(images, semantics, K)
+    # Drawn after the others, so that a run without the turn sees the batches it always did.
+    if turn_degrees > 0 and rng.random() < 0.5:
+        images, semantics, _ = turn_snippet(images, semantics, K, rng.uniform(-turn_degrees, turn_degrees))
     inputs = color_jitter(images, **factors) if jitter and do_jitter else images
     return {"images": images, "inputs": inputs, "semantics": semantics, "K": K}

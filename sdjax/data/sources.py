@@ -32,6 +32,8 @@ class _Source:
     flip: bool
     jitter: bool
     workers: int
+    turn_degrees: float = 0.0
+    turn_ramp: int = 0
 
     def __len__(self) -> int:
         raise NotImplementedError
@@ -53,9 +55,11 @@ class _Source:
         else:
             loaded = [self._load(int(picks[s])) for s in slots]
         out = []
+        turn = self.turn_degrees * (min(1.0, step / self.turn_ramp) if self.turn_ramp else 1.0)
         for s, (images, semantics, K) in zip(slots, loaded):
             rng = np.random.default_rng([self.seed, step, s, 1])
-            out.append(augment(images, semantics, K, rng, flip=self.flip, jitter=self.jitter))
+            out.append(augment(images, semantics, K, rng, flip=self.flip, jitter=self.jitter,
+                               turn_degrees=turn))
         return {k: np.stack([o[k] for o in out]).astype(np.int32 if k == "semantics" else np.float32)
                 for k in out[0]}
 
@@ -75,8 +79,9 @@ class SyntheticSource(_Source):
 
     def __init__(self, *, seed: int, drives: int, frames: int, height: int, width: int, semantic_noise: float,
                  split: str = "train", motion: str = "procedural", flip: bool = True, jitter: bool = True,
-                 show_progress: bool = False):
+                 turn_degrees: float = 0.0, turn_ramp: int = 0, show_progress: bool = False):
         self.seed, self.flip, self.jitter, self.workers = seed, flip, jitter, 1
+        self.turn_degrees, self.turn_ramp = float(turn_degrees), int(turn_ramp)
         spec = SplitSpec(drives=drives, length=frames, height=height, width=width)
         self.drives = make_split(split, spec, motion=motion, semantic_noise=semantic_noise)
         frames_all = [[d.frame(i) for i in tqdm(range(d.length), desc=f"render {split} drive {k + 1}/{drives}",
@@ -117,17 +122,20 @@ class KittiSource(_Source):
       semantic_pattern: where they are, relative to a drive folder (layout default if None).
       exclude_static: drop SfMLearner's static frames as well.
       flip, jitter: Monodepth2's augmentations.
+      turn_degrees, turn_ramp: sdjax's turn augmentation (``augment``; 0 = off) and the steps
+        over which its largest yaw rate grows from 0.
       workers: decoding threads (OpenCV releases the GIL).
       on_error: ``"raise"`` or ``"skip"``.
     """
 
     def __init__(self, root, *, layout: str = "raw", split="eigen_zhou", part: str = "train", height: int, width: int,
                  seed: int = 0, semantics: bool = True, semantic_pattern: str | None = None,
-                 exclude_static: bool = False, flip: bool = True, jitter: bool = True, workers: int = 4,
-                 on_error: str = "raise"):
+                 exclude_static: bool = False, flip: bool = True, jitter: bool = True, turn_degrees: float = 0.0,
+                 turn_ramp: int = 0, workers: int = 4, on_error: str = "raise"):
         if on_error not in ("raise", "skip"):
             raise ValueError(f"KittiSource: on_error must be 'raise' or 'skip', got {on_error!r}")
         self.seed, self.flip, self.jitter, self.workers = seed, flip, jitter, max(1, int(workers))
+        self.turn_degrees, self.turn_ramp = float(turn_degrees), int(turn_ramp)
         self.height, self.width, self.semantics, self.on_error = height, width, semantics, on_error
         self.layout = open_layout(root, layout, semantic_pattern=semantic_pattern or None)
         lines = read_split(split, part)
@@ -239,7 +247,9 @@ def make_source(config, *, show_progress: bool = False):
         return KittiSource(d.root, layout=d.layout, split=d.split, part="train", height=config.height,
                            width=config.width, seed=config.seed, semantics=needs_semantics(config),
                            semantic_pattern=d.semantic_pattern or None, exclude_static=d.exclude_static,
-                           flip=d.flip, jitter=d.color_jitter, workers=config.runtime.workers, on_error=d.on_error)
+                           flip=d.flip, jitter=d.color_jitter, turn_degrees=d.turn_degrees,
+                           turn_ramp=d.turn_ramp, workers=config.runtime.workers, on_error=d.on_error)
     return SyntheticSource(seed=config.seed, drives=d.train_drives, frames=d.frames_per_drive, height=config.height,
                            width=config.width, semantic_noise=d.semantic_noise, motion=d.motion, flip=d.flip,
-                           jitter=d.color_jitter, show_progress=show_progress)
+                           jitter=d.color_jitter, turn_degrees=d.turn_degrees, turn_ramp=d.turn_ramp,
+                           show_progress=show_progress)
