@@ -229,7 +229,9 @@ def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str 
         ates = snippet_ate(gt_rel, pred_rel, n) if len(gt) >= n else np.array([np.nan])
         out[f"ate_{n}_mean"], out[f"ate_{n}_std"] = float(np.mean(ates)), float(np.std(ates))
     angles = translation_angles(gt_rel, pred_rel)
-    out["t_angle_mean"], out["t_angle_median"] = float(np.nanmean(angles)), float(np.nanmedian(angles))
+    angles = angles[np.isfinite(angles)]  # pairs where either does not move have no direction
+    out["t_angle_mean"], out["t_angle_median"] = ((float(np.mean(angles)), float(np.median(angles))) if angles.size
+                                                  else (float("nan"), float("nan")))
     out["rotation_gain"] = rotation_gain(gt_rel, pred_rel)
     pred = align(gt[0] @ chain(pred_rel), gt, method=alignment)
     out["ate_rmse"] = ate_rmse(pred, gt)

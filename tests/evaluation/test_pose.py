@@ -133,6 +133,19 @@ def test_translation_angles_are_scale_free_and_see_a_sideways_motion():
     assert r["t_angle_mean"] == pytest.approx(90.0)
 
 
+def test_a_prediction_that_never_moves_has_no_translation_direction_and_no_warning():
+    """A pose net stuck at the identity: every pair's angle is undefined, so the direction
+    error is NaN, said without numpy's empty-slice warnings."""
+    import warnings
+
+    gt_rel = relative_poses(GT09[:12])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = evaluate_pose(GT09[:12], np.broadcast_to(np.eye(4), gt_rel.shape).copy())
+    assert np.isnan(r["t_angle_mean"]) and np.isnan(r["t_angle_median"])
+    assert np.isfinite(r["ate_5_mean"])
+
+
 def test_rotation_gain_is_the_share_of_the_true_rotation():
     from sdjax.evaluation import mean_odometry, rotation_gain
 
