@@ -7,8 +7,8 @@ from hypothesis import given, settings, strategies as st
 
 from sdjax import geometry as G, sampling
 from sdjax.config import load_config
-from sdjax.data.augment import augment, turn_snippet, yaw_matrix
-from sdjax.data.pipeline import make_source
+from sdjax.data.augment import augment, yaw_matrix
+from sdjax.data.pipeline import make_source, turn_snippet
 from sdjax.data.synthetic.dataset import SyntheticDrive
 
 h, w = 48, 160
