@@ -152,7 +152,9 @@ def test_missing_image_fails_at_start(kitti_copy):
     lines = read_split(kitti_copy / "splits" / "synthetic")
     path = KittiRaw(kitti_copy).image_path(lines[0].folder, lines[0].frame, "l")
     path.unlink()
-    with pytest.raises(DataError, match=rf"{path}: image of split line .*train_files.txt:1 .* not found"):
+    # The line that takes it as its neighbour is dropped, and said; the line of the frame itself fails.
+    with pytest.warns(UserWarning, match=r"1 of 5 split lines dropped: frame -1 or \+1 is not on disk"), \
+            pytest.raises(DataError, match=rf"{path}: image of split line .*train_files.txt:1 .* not found"):
         _source(kitti_copy)
 
 
