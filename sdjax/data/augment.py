@@ -6,6 +6,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from sdjax.data.synthetic.world import yaw_matrix
+
 #: Monodepth2's colour jitter ranges (torchvision ``ColorJitter(0.2, 0.2, 0.2, 0.1)``).
 BRIGHTNESS, CONTRAST, SATURATION, HUE = 0.2, 0.2, 0.2, 0.1
 
@@ -45,26 +47,19 @@ def flip_snippet(images: np.ndarray, semantics: np.ndarray, K: np.ndarray):
     return images[..., ::-1, :].copy(), semantics[..., ::-1].copy(), K
 
 
-def yaw_matrix(degrees: float) -> np.ndarray:
-    """``[3, 3]`` rotation by ``degrees`` about the camera's y axis (down): a turn to the
-    right for positive angles (x right, z forward)."""
-    a = np.deg2rad(degrees)
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
-
-
 def turn_snippet(images: np.ndarray, semantics: np.ndarray, K: np.ndarray, degrees_per_frame: float):
     """The snippet seen by a camera that turns ``degrees_per_frame`` more per frame about its
     own centre: ``images [F, H, W, 3]``, ``semantics [F, H, W]``, K ``[3, 3]``.
 
     Frame ``k`` (the target is the middle one, ``c = F // 2``) is re-imaged by a camera turned
-    by ``degrees_per_frame * (k - c)`` (``yaw_matrix``). A rotation about the centre moves
-    pixels by the homography ``K R K^-1`` whatever the depth, so the result is the video of
-    the same scene and the same translations with the relative rotations changed exactly:
-    the pose that explains source ``k`` is ``R_k @ T_src_tgt`` with ``R_k =
-    yaw_matrix(degrees_per_frame * (k - c))`` (returned as ``[F, 3, 3]``). Images are
-    resampled bilinearly, labels by nearest neighbour, the border replicated (as
-    ``sdjax.sampling``); the target frame is returned unchanged.
+    right by ``degrees_per_frame * (k - c)``. A rotation about the centre moves pixels by the
+    homography ``K R K^-1`` whatever the depth, so the result is the video of the same scene
+    and the same translations with the relative rotations changed exactly: the pose that
+    explains source ``k`` is ``R_k @ T_src_tgt`` with ``R_k`` the turn's rotation,
+    ``yaw_matrix(-radians(degrees_per_frame * (k - c)))`` in the world's heading convention
+    (returned as ``[F, 3, 3]``). Images are resampled bilinearly, labels by nearest
+    neighbour, the border replicated (as ``sdjax.sampling``); the target frame is returned
+    unchanged.
 
     Not in the paper or its bases (sdjax's option ``data.turn_degrees``): the synthetic drives
     turn less and less often than the held-out KITTI ones, and a pose net trained on a few of
@@ -75,7 +70,7 @@ def turn_snippet(images: np.ndarray, semantics: np.ndarray, K: np.ndarray, degre
     K64 = np.asarray(K, np.float64)
     out_images, out_labels, rotations = images.copy(), semantics.copy(), []
     for k in range(F):
-        R = yaw_matrix(degrees_per_frame * (k - c))
+        R = yaw_matrix(-np.radians(degrees_per_frame * (k - c)))
         rotations.append(R)
         if k == c:
             continue

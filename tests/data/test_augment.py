@@ -7,9 +7,10 @@ from hypothesis import given, settings, strategies as st
 
 from sdjax import geometry as G, sampling
 from sdjax.config import load_config
-from sdjax.data.augment import augment, yaw_matrix
+from sdjax.data.augment import augment
 from sdjax.data.pipeline import make_source, turn_snippet
 from sdjax.data.synthetic.dataset import SyntheticDrive
+from sdjax.data.synthetic.world import heading, yaw_matrix
 
 h, w = 48, 160
 
@@ -47,7 +48,7 @@ def test_the_turned_sources_are_explained_by_the_turned_poses(snippet, degrees):
     np.testing.assert_array_equal(labels[1], snippet["semantics"][1])
     assert set(np.unique(labels)) <= set(np.unique(snippet["semantics"]))  # labels are moved, never blended
     np.testing.assert_allclose(R[1], np.eye(3))
-    np.testing.assert_allclose(R[2], yaw_matrix(degrees))
+    np.testing.assert_allclose(R[2], yaw_matrix(-np.radians(degrees)))
 
 
 def test_no_turn_changes_nothing(snippet):
@@ -62,18 +63,21 @@ def test_no_turn_changes_nothing(snippet):
 def test_the_homography_is_the_rotation_at_every_depth(degrees, depth, u, v):
     """``K R K^-1`` moves a pixel where the turned camera sees its point, whatever its depth."""
     K = np.array([[0.58 * w, 0, (w - 1) / 2], [0, 1.92 * h, (h - 1) / 2], [0, 0, 1]])
-    R = yaw_matrix(degrees)
+    a = np.radians(degrees)
+    R = yaw_matrix(a)
     point = depth * np.linalg.solve(K, [u, v, 1.0])
     seen = K @ (R @ point)
     moved = K @ R @ np.linalg.solve(K, [u, v, 1.0])
     np.testing.assert_allclose(seen[:2] / seen[2], moved[:2] / moved[2], rtol=1e-9, atol=1e-7)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
-    np.testing.assert_allclose(yaw_matrix(degrees) @ yaw_matrix(-degrees / 2), yaw_matrix(degrees / 2), atol=1e-12)
+    np.testing.assert_allclose(yaw_matrix(a) @ yaw_matrix(-a / 2), yaw_matrix(a / 2), atol=1e-12)
+    np.testing.assert_allclose(heading(R), a, atol=1e-12)
 
 
-def test_yaw_matrix_turns_right():
+def test_a_positive_turn_turns_right(snippet):
     """A camera turned right sees what was straight ahead on its left (x < 0)."""
-    assert (yaw_matrix(10.0) @ [0.0, 0.0, 1.0])[0] < 0
+    _, _, R = turn_snippet(snippet["images"], snippet["semantics"], snippet["K"], 10.0)
+    assert (R[2] @ [0.0, 0.0, 1.0])[0] < 0 and (R[0] @ [0.0, 0.0, 1.0])[0] > 0
 
 
 def test_a_source_with_the_turn_turns_about_half_its_snippets():
@@ -115,12 +119,14 @@ def test_the_ramp_starts_the_turn_at_zero():
     ramped = make_source(load_config("synthetic_small", base + ["data.turn_ramp=100"]))
     full = make_source(load_config("synthetic_small", base))
     plain = make_source(load_config("synthetic_small", base[:-1]))
-    for key, value in ramped.batch(0, 8).items():
-        np.testing.assert_array_equal(value, plain.batch(0, 8)[key])
-    for key, value in ramped.batch(150, 8).items():
-        np.testing.assert_array_equal(value, full.batch(150, 8)[key])
-    halfway, past = ramped.batch(50, 8)["images"], full.batch(50, 8)["images"]
-    turned = [not np.array_equal(halfway[b], plain.batch(50, 8)["images"][b]) for b in range(8)]
+    first, plain_first = ramped.batch(0, 8), plain.batch(0, 8)
+    for key, value in first.items():
+        np.testing.assert_array_equal(value, plain_first[key])
+    late, full_late = ramped.batch(150, 8), full.batch(150, 8)
+    for key, value in late.items():
+        np.testing.assert_array_equal(value, full_late[key])
+    halfway, past, unturned = (source.batch(50, 8)["images"] for source in (ramped, full, plain))
+    turned = [not np.array_equal(halfway[b], unturned[b]) for b in range(8)]
     assert any(turned) and not np.array_equal(halfway[turned], past[turned])  # the same draws, half the turn
 
 

@@ -161,7 +161,7 @@ def _flat_kitti_poses(name: str) -> np.ndarray:
     R_x = np.stack([np.stack([o, z, z], -1), np.stack([z, cp, -sp], -1), np.stack([z, sp, cp], -1)], -2)
     R_z = np.stack([np.stack([cr, -sr, z], -1), np.stack([sr, cr, z], -1), np.stack([z, z, o], -1)], -2)
     flat = np.tile(np.eye(4), (len(T), 1, 1))
-    flat[:, :3, :3] = np.stack([_yaw_matrix(a) for a in yaw]) @ R_x @ R_z
+    flat[:, :3, :3] = np.stack([yaw_matrix(a) for a in yaw]) @ R_x @ R_z
     flat[:, 0, 3], flat[:, 2, 3] = T[:, 0, 3], T[:, 2, 3]
     flat.flags.writeable = False
     return flat
@@ -169,11 +169,13 @@ def _flat_kitti_poses(name: str) -> np.ndarray:
 
 def heading(T: np.ndarray) -> np.ndarray:
     """``[..., 3+, 3+]`` rotations (or transforms) -> ``[...]`` their angle about the camera's
-    vertical axis (y down), radians: the inverse of ``_yaw_matrix``."""
+    vertical axis (y down), radians: the inverse of ``yaw_matrix``."""
     return np.arctan2(T[..., 0, 2], T[..., 2, 2])
 
 
-def _yaw_matrix(psi):
+def yaw_matrix(psi):
+    """``[3, 3]`` rotation by ``psi`` radians about the camera's vertical axis (y down): a
+    camera pose with this rotation faces ``(sin psi, 0, cos psi)``."""
     c, s = np.cos(psi), np.sin(psi)
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
@@ -194,7 +196,7 @@ def _camera_path(cfg: WorldConfig, rng):
         xz -= np.array([np.interp(0.0, grid, xz[:, 0]), np.interp(0.0, grid, xz[:, 1])])
         T = np.tile(np.eye(4), (cfg.length, 1, 1))
         for f, sf in enumerate(s):
-            T[f, :3, :3] = _yaw_matrix(psi_at(sf))
+            T[f, :3, :3] = yaw_matrix(psi_at(sf))
             T[f, 0, 3] = np.interp(sf, grid, xz[:, 0])
             T[f, 2, 3] = np.interp(sf, grid, xz[:, 1])
         return T, xz, grid
@@ -208,7 +210,7 @@ def _camera_path(cfg: WorldConfig, rng):
     # Start at the origin, facing +z: undo the first frame's heading and position only, so
     # that the ground stays the plane y = camera_height under every frame.
     T_0 = np.eye(4)
-    T_0[:3, :3] = _yaw_matrix(heading(T[0]))
+    T_0[:3, :3] = yaw_matrix(heading(T[0]))
     T_0[:3, 3] = T[0, :3, 3]
     T = np.linalg.inv(T_0) @ T
     xz = T[:, [0, 2], 3]
