@@ -14,7 +14,11 @@ them, so every run is map-free (``data.semantics=none``). Rows, each trained one
 * **fit to a clip**: self-supervised on that clip's own frames, from scratch and from the
   sim-to-real checkpoint of the same seed (``train(..., init_from=...)``). No label is used
   in training, so scoring the clip it was fitted to is the test-time adaptation protocol;
-  scoring the *other* clip is the cross-clip result.
+  scoring the *other* clip is the cross-clip result;
+* **fine-tuned from sim-to-real**: the same fit from the sim-to-real checkpoint at a tenth of
+  the learning rate (``--finetune-lr``, transfer learning's usual step down), which keeps
+  more of what the synthetic world taught: at the fits' rate a clip's 49 snippets
+  overwrite it within 100 steps (the learning curves' other clip).
 
 Depth: the Eigen protocol (Garg crop, 80 m cap, per-image median scaling) on each clip's
 LiDAR frames; pose: 5-/3-frame snippet ATE and trajectory ATE on sequence 04's poses.
@@ -48,7 +52,9 @@ from demo_seeds import as_command, train_minutes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "kitti_real"
-KINDS = ("scratch", "sim", "fromsim")
+KINDS = ("scratch", "sim", "fromsim", "finetune")
+#: The run kinds that start from the same seed's sim-to-real checkpoint.
+FROM_SIM = ("fromsim", "finetune")
 #: Overrides every run shares: map-free, the main job's network sizes and learning rate.
 COMMON = ["data.semantics=none", "depth.width=0.25", "pose.width=0.5", "batch_size=4", "lr=1e-3", "runtime.log_every=10",
           "runtime.image_every=1000000", "runtime.workers=2"]
@@ -58,15 +64,16 @@ CURVE_EVERY = 100
 def run_names(clips, seeds, kinds) -> list[tuple[str, str, str | None, int]]:
     """``(name, kind, clip or None, seed)`` in the order they run: seed by seed, so a run
     cut short leaves every row with the same seeds; within a seed the fits from scratch,
-    then sim-to-real, then the fine-tunes from it."""
+    then sim-to-real, then the fits from it (at the fits' learning rate, then fine-tuned)."""
     out = []
     for s in seeds:
         if "scratch" in kinds:
             out += [(f"fit_{c}_scratch_s{s}", "scratch", c, s) for c in clips]
-        if "sim" in kinds or "fromsim" in kinds:
+        if "sim" in kinds or any(k in kinds for k in FROM_SIM):
             out.append((f"sim_s{s}", "sim", None, s))
-        if "fromsim" in kinds:
-            out += [(f"fit_{c}_fromsim_s{s}", "fromsim", c, s) for c in clips]
+        for kind in FROM_SIM:
+            if kind in kinds:
+                out += [(f"fit_{c}_{kind}_s{s}", kind, c, s) for c in clips]
     return out
 
 
@@ -77,7 +84,8 @@ def config_for(kind, clip, seed, args, workdir: Path):
     c = args.clips[clip]
     split = c.write_split(workdir / "splits" / clip / "train_files.txt")
     base = "kitti_eigen" if c.layout == "raw" else "kitti_odom"
-    return load_config(base, COMMON + size + [
+    lr = [f"lr={args.finetune_lr}"] if kind == "finetune" else []
+    return load_config(base, COMMON + size + lr + [
         f"data.root={c.root}", f"data.layout={c.layout}", f"data.split={split}", f"steps={args.fit_steps}",
         f"runtime.checkpoint_every={CURVE_EVERY}", f"runtime.keep_checkpoints={args.fit_steps // CURVE_EVERY + 1}"])
 
@@ -115,13 +123,15 @@ def _stats(values):
     return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
 
 
-def table(results: dict, baselines: dict, clips: dict, seeds) -> tuple[str, dict]:
+def table(results: dict, baselines: dict, clips: dict, seeds, *, finetune_lr: float | None = None) -> tuple[str, dict]:
     """The markdown table and its numbers: a row per run kind (mean ± std over seeds, how
-    many seeds beat the baseline) and the baselines."""
+    many seeds beat the baseline) and the baselines; ``finetune_lr`` labels the fine-tuned rows."""
     labels = {"sim": "sim-to-real (synthetic only)"}
     for c in clips:
         labels[f"scratch_{c}"] = f"fit to {c}, from scratch"
         labels[f"fromsim_{c}"] = f"fit to {c}, from sim-to-real"
+    for c in clips:
+        labels[f"finetune_{c}"] = f"fit to {c}, fine-tuned from sim-to-real" + (f" (lr {finetune_lr:g})" if finetune_lr else "")
     cols = [(c, "abs_rel") for c in clips] + [(c, "a1") for c in clips]
     pose_clip = next((c for c, clip in clips.items() if clip.has_poses()), None)
     if pose_clip:
@@ -163,13 +173,13 @@ def curve_figure(path: Path, results: dict, baselines: dict, clips: dict, seeds)
     fig = Figure(figsize=(5 * len(clips), 3.4), dpi=110)
     axes = np.atleast_1d(fig.subplots(1, len(clips)))
     for ax, c in zip(axes, clips):
-        for kind, colour in (("scratch", "tab:blue"), ("fromsim", "tab:orange")):
+        for kind, colour, label in (("scratch", "tab:blue", "from scratch"), ("fromsim", "tab:orange", "from sim-to-real"),
+                                    ("finetune", "tab:green", "fine-tuned from sim-to-real")):
             for s in seeds:
                 r = results.get(f"fit_{c}_{kind}_s{s}")
                 if r and r.get("curve"):
                     ax.plot([p["step"] for p in r["curve"]], [p[c] for p in r["curve"]], "-o", ms=3, color=colour,
-                            alpha=0.8, label=f"{'from scratch' if kind == 'scratch' else 'from sim-to-real'}"
-                            if s == seeds[0] else None)
+                            alpha=0.8, label=label if s == seeds[0] else None)
         ax.axhline(baselines[c]["abs_rel"], color="grey", ls="--", label="constant depth")
         ax.set_title(f"fit to {c}: abs_rel on its LiDAR frames")
         ax.set_xlabel("training step")
@@ -202,6 +212,8 @@ def main(argv=None) -> int:
     p.add_argument("--sim-steps", type=int, default=1200, help="steps of each sim-to-real run (default: %(default)s)")
     p.add_argument("--height", type=int, default=64, help="training height (default: %(default)s)")
     p.add_argument("--width", type=int, default=208, help="training width (default: %(default)s)")
+    p.add_argument("--finetune-lr", type=float, default=1e-4,
+                   help="learning rate of the fine-tuned fits (default: %(default)s, a tenth of the fits' 1e-3)")
     p.add_argument("--only", nargs="+", choices=KINDS, default=list(KINDS),
                    help="run kinds to train and score (default: all; the table shows every finished run)")
     p.add_argument("--publish", metavar="DIR", help="also copy the table, the numbers (real_clips.json) and the "
@@ -213,6 +225,8 @@ def main(argv=None) -> int:
     for name in ("fit_steps", "sim_steps"):
         if getattr(args, name) < CURVE_EVERY:
             p.error(f"argument --{name.replace('_', '-')}: expected at least {CURVE_EVERY}, got {getattr(args, name)}")
+    if not 0 < args.finetune_lr < 1:
+        p.error(f"argument --finetune-lr: expected a learning rate in (0, 1), got {args.finetune_lr}")
     if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
         p.error(f"argument --seeds: expected distinct seeds >= 0, got {args.seeds}")
     if not Path(args.data).is_dir():
@@ -236,14 +250,14 @@ def main(argv=None) -> int:
             continue
         print(f"== {name}", flush=True)
         config = config_for(kind, clip, seed, args, workdir)
-        init_from = workdir / "runs" / f"sim_s{seed}" if kind == "fromsim" else None
+        init_from = workdir / "runs" / f"sim_s{seed}" if kind in FROM_SIM else None
         train(config, run_dir, show_progress=not args.no_progress, init_from=init_from)
         if kind in args.only:
             r = score(run_dir, clips, gts, curve=kind != "sim", figures=figures if seed == args.seeds[0] else None,
                       name=name)
             out.write_text(json.dumps(r, indent=2))
     results = {p.stem: json.loads(p.read_text()) for p in sorted(results_dir.glob("*.json"))}
-    text, rows = table(results, baselines, clips, args.seeds)
+    text, rows = table(results, baselines, clips, args.seeds, finetune_lr=args.finetune_lr)
     curve_figure(figures / "learning_curve.png", results, baselines, clips, args.seeds)
     (workdir / "real_clips.json").write_text(json.dumps({"rows": rows, "baselines": baselines, "runs": results},
                                                         indent=2))

@@ -2,6 +2,7 @@
 which cells are test-time adaptation and which cross-clip), its clock and its argument
 errors, on finished results (the training itself is ``sdjax.train``'s, tested there)."""
 
+import dataclasses
 import json
 
 import pytest
@@ -31,6 +32,20 @@ def test_runs_seed_by_seed_fits_then_sim_then_fine_tunes(rc):
                      "fit_a_scratch_s1", "fit_b_scratch_s1", "sim_s1", "fit_a_fromsim_s1", "fit_b_fromsim_s1"]
     # A fine-tune needs its sim-to-real run, so asking for it alone trains that too.
     assert [n for n, *_ in rc.run_names(["a"], [0], ["fromsim"])] == ["sim_s0", "fit_a_fromsim_s0"]
+    assert [n for n, *_ in rc.run_names(["a"], [0], ["finetune", "scratch"])] == [
+        "fit_a_scratch_s0", "sim_s0", "fit_a_finetune_s0"]
+
+
+def test_the_fine_tuned_fits_start_from_sim_to_real_at_their_own_learning_rate(rc, tmp_path):
+    class Args:
+        height, width, fit_steps, sim_steps, finetune_lr = 32, 104, 200, 200, 3e-5
+        clips = {"a": type("C", (), {"layout": "odometry", "root": tmp_path,
+                                     "write_split": lambda self, path: path})()}
+    fine = rc.config_for("finetune", "a", 0, Args, tmp_path)
+    fit = rc.config_for("fromsim", "a", 0, Args, tmp_path)
+    assert fine.lr == 3e-5 and fit.lr == 1e-3
+    assert dataclasses.replace(fine, lr=fit.lr) == fit  # nothing else differs
+    assert "finetune" in rc.FROM_SIM and "fromsim" in rc.FROM_SIM and "scratch" not in rc.FROM_SIM
 
 
 def test_train_minutes_add_up_the_logged_intervals(rc, tmp_path):
@@ -66,10 +81,21 @@ def test_table_statistics_counts_and_protocol_tags(rc):
     assert not any(line.startswith("| fit to b") for line in lines)  # no finished run: no row
 
 
+def test_the_fine_tuned_rows_are_labelled_with_their_learning_rate(rc):
+    baselines = {"a": {"abs_rel": 0.4, "a1": 0.5}, "b": {"abs_rel": 0.5, "a1": 0.4},
+                 "b_pose": {"ate_5_mean": 0.02, "ate_3_mean": 0.01}}
+    results = {"fit_b_finetune_s0": _result(0.3, 0.1, 0.01), "fit_b_fromsim_s0": _result(0.35, 0.09, 0.01)}
+    text, rows = rc.table(results, baselines, CLIPS, [0], finetune_lr=1e-4)
+    fine = next(line for line in text.splitlines() if line.startswith("| fit to b, fine-tuned from sim-to-real (lr 0.0001) |"))
+    assert "| 0.300 ± 0.000, 1/1 (cross) |" in fine and "| 0.100 ± 0.000, 1/1 (TTA) |" in fine
+    assert set(rows) == {"finetune_b", "fromsim_b"}
+
+
 @pytest.mark.parametrize("args, message", [
     (["--fit-steps", "10"], "--fit-steps: expected at least 100"),
     (["--seeds", "1", "1"], "--seeds: expected distinct seeds"),
     (["--data", "/nowhere"], "--data: /nowhere: no such folder"),
+    (["--finetune-lr", "0"], "--finetune-lr: expected a learning rate in (0, 1), got 0.0"),
 ])
 def test_bad_arguments_are_refused_before_anything_runs(rc, tmp_path, args, message, capsys):
     with pytest.raises(SystemExit) as e:  # the script's main, in this process
