@@ -16,9 +16,9 @@ them, so every run is map-free (``data.semantics=none``). Rows, each trained one
   in training, so scoring the clip it was fitted to is the test-time adaptation protocol;
   scoring the *other* clip is the cross-clip result;
 * **fine-tuned from sim-to-real**: the same fit from the sim-to-real checkpoint at a tenth of
-  the learning rate (``--finetune-lr``, transfer learning's usual step down), which keeps
-  more of what the synthetic world taught: at the fits' rate a clip's 49 snippets
-  overwrite it within 100 steps (the learning curves' other clip).
+  the learning rate (``--finetune-lr``, transfer learning's usual step down): whether a
+  gentler fit keeps more of what the synthetic world taught, which a fit at the full rate
+  overwrites within 100 steps (the other clip's abs_rel in the learning curves).
 
 Depth: the Eigen protocol (Garg crop, 80 m cap, per-image median scaling) on each clip's
 LiDAR frames; pose: 5-/3-frame snippet ATE and trajectory ATE on sequence 04's poses.
@@ -38,6 +38,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import jax
 import numpy as np
 from matplotlib.figure import Figure
@@ -59,6 +60,8 @@ FROM_SIM = ("fromsim", "finetune")
 COMMON = ["data.semantics=none", "depth.width=0.25", "pose.width=0.5", "batch_size=4", "lr=1e-3", "runtime.log_every=10",
           "runtime.image_every=1000000", "runtime.workers=2"]
 CURVE_EVERY = 100
+#: The widest picture ``--publish`` copies into the repository (a strip is 3 frames at full resolution).
+PUBLISH_WIDTH = 1000
 
 
 def run_names(clips, seeds, kinds) -> list[tuple[str, str, str | None, int]]:
@@ -130,7 +133,6 @@ def table(results: dict, baselines: dict, clips: dict, seeds, *, finetune_lr: fl
     for c in clips:
         labels[f"scratch_{c}"] = f"fit to {c}, from scratch"
         labels[f"fromsim_{c}"] = f"fit to {c}, from sim-to-real"
-    for c in clips:
         labels[f"finetune_{c}"] = f"fit to {c}, fine-tuned from sim-to-real" + (f" (lr {finetune_lr:g})" if finetune_lr else "")
     cols = [(c, "abs_rel") for c in clips] + [(c, "a1") for c in clips]
     pose_clip = next((c for c, clip in clips.items() if clip.has_poses()), None)
@@ -194,13 +196,21 @@ def curve_figure(path: Path, results: dict, baselines: dict, clips: dict, seeds)
 
 def publish(target: Path, workdir: Path, seed: int) -> None:
     """Copies ``real_clips.md``, ``real_clips.json`` and the figures of the runs of ``seed``
-    (and of the baselines and the learning curve) into ``target``."""
+    (and of the baselines and the learning curve) into ``target``, each picture at most
+    ``PUBLISH_WIDTH`` pixels wide (the full-resolution strips stay in the workdir)."""
     target.mkdir(parents=True, exist_ok=True)
     for name in ("real_clips.md", "real_clips.json"):
         shutil.copy(workdir / name, target / name)
     for fig in sorted((workdir / "figures").glob("*.png")):
         if fig.stem.startswith(("constant_", "learning_curve")) or f"_s{seed}_" in fig.stem:
-            shutil.copy(fig, target / fig.name)
+            image = cv2.imread(str(fig), cv2.IMREAD_COLOR)
+            if image is None:
+                raise OSError(f"{fig}: not a readable PNG")
+            h, w = image.shape[:2]
+            if w > PUBLISH_WIDTH:
+                image = cv2.resize(image, (PUBLISH_WIDTH, round(h * PUBLISH_WIDTH / w)), interpolation=cv2.INTER_AREA)
+            if not cv2.imwrite(str(target / fig.name), image, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
+                raise OSError(f"{target / fig.name}: could not write the image")
 
 
 def main(argv=None) -> int:

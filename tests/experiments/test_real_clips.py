@@ -5,6 +5,8 @@ errors, on finished results (the training itself is ``sdjax.train``'s, tested th
 import dataclasses
 import json
 
+import cv2
+import numpy as np
 import pytest
 
 from tests.experiments.scripts import load_script
@@ -103,15 +105,32 @@ def test_bad_arguments_are_refused_before_anything_runs(rc, tmp_path, args, mess
     assert e.value.code == 2 and message in capsys.readouterr().err and not (tmp_path / "w").exists()
 
 
-def test_publish_copies_the_table_numbers_and_the_first_seeds_figures(rc, tmp_path):
+def test_publish_copies_the_table_numbers_and_the_first_seeds_figures_downscaled(rc, tmp_path):
     work = tmp_path / "work"
     (work / "figures").mkdir(parents=True)
     for name in ("real_clips.md", "real_clips.json"):
         (work / name).write_text(name)
-    for fig in ("constant_a", "learning_curve", "sim_s0_a", "fit_a_scratch_s0_trajectory", "sim_s1_a",
-                "fit_a_scratch_s10_a"):
-        (work / "figures" / f"{fig}.png").write_bytes(b"png")
+    wide = np.zeros((300, 3000, 3), np.uint8)
+    wide[:, 1500:] = 200  # a left half dark, a right half bright: survives the downscale
+    for fig in ("constant_a", "sim_s0_a", "fit_a_scratch_s0_trajectory", "sim_s1_a", "fit_a_scratch_s10_a"):
+        cv2.imwrite(str(work / "figures" / f"{fig}.png"), wide)
+    cv2.imwrite(str(work / "figures" / "learning_curve.png"), wide[:100, :500])
     rc.publish(tmp_path / "docs", work, 0)
-    assert sorted(p.name for p in (tmp_path / "docs").iterdir()) == [
+    docs = tmp_path / "docs"
+    assert sorted(p.name for p in docs.iterdir()) == [
         "constant_a.png", "fit_a_scratch_s0_trajectory.png", "learning_curve.png", "real_clips.json",
         "real_clips.md", "sim_s0_a.png"]
+    strip = cv2.imread(str(docs / "sim_s0_a.png"))
+    assert strip.shape == (100, rc.PUBLISH_WIDTH, 3) and rc.PUBLISH_WIDTH == 1000
+    assert strip[:, :490].max() == 0 and strip[:, 510:].min() == 200
+    assert cv2.imread(str(docs / "learning_curve.png")).shape == (100, 500, 3)  # narrow: as it was
+
+
+def test_publish_names_a_figure_it_cannot_read(rc, tmp_path):
+    work = tmp_path / "work"
+    (work / "figures").mkdir(parents=True)
+    for name in ("real_clips.md", "real_clips.json"):
+        (work / name).write_text(name)
+    (work / "figures" / "constant_a.png").write_bytes(b"not a png")
+    with pytest.raises(OSError, match="constant_a.png: not a readable PNG"):
+        rc.publish(tmp_path / "docs", work, 0)
