@@ -54,10 +54,27 @@ def test_the_real_clip_table_is_the_one_its_results_files_give():
     labels = {"sim": "sim-to-real (synthetic only)", "scratch_drive_0009": "fit to drive_0009, from scratch",
               "fromsim_drive_0009": "fit to drive_0009, from sim-to-real",
               "scratch_odometry_04": "fit to odometry_04, from scratch",
-              "fromsim_odometry_04": "fit to odometry_04, from sim-to-real"}
+              "fromsim_odometry_04": "fit to odometry_04, from sim-to-real",
+              "finetune_drive_0009": "fit to drive_0009, fine-tuned from sim-to-real (lr 0.0001)",
+              "finetune_odometry_04": "fit to odometry_04, fine-tuned from sim-to-real (lr 0.0001)"}
     assert sorted(numbers["rows"]) == sorted(labels)
     for key, label in labels.items():
         cells = lines[label].strip("| ").split(" | ")[2:]
         for cell, (column, stats) in zip(cells, (kv for kv in numbers["rows"][key].items() if "/" in kv[0])):
             assert cell.startswith(f"{stats['mean']:.3f} ± {stats['std']:.3f}, {stats['better']}/{stats['n']}"), \
                 (label, column, cell)
+
+
+def test_the_real_clip_prose_states_the_cross_clip_gains_of_its_results_file():
+    """The sentence under the real-clip table: how far below the constant depth sequence 04's
+    fits score on drive 0009, on the rows' means and over their seeds."""
+    import json
+
+    numbers = json.loads((README.parent / "docs" / "real_clips" / "real_clips.json").read_text())
+    constant = numbers["baselines"]["drive_0009"]["abs_rel"]
+    rows = [r["drive_0009/abs_rel"] for k, r in numbers["rows"].items() if k.endswith("_odometry_04")]
+    means = [100 * (1 - r["mean"] / constant) for r in rows]
+    seeds = [100 * (1 - v / constant) for r in rows for v in r["values"]]
+    assert len(rows) == 3
+    assert (f"by {min(means):.0f}-{max(means):.0f} % on the rows' means, the seeds {min(seeds):.0f}-{max(seeds):.0f} %"
+            in " ".join(README.read_text().split()))
