@@ -89,3 +89,26 @@ def test_the_readmes_step_figures_are_the_benchmark_files():
     assert f"takes {step['onednn']['step_median_s']:.2f} s a step" in readme
     assert f"{ratio:.2f}x the time with XLA's own convolutions" in readme
     assert f"{100 * step['onednn']['onednn_share_of_step']:.0f} % of it inside oneDNN's kernels" in readme
+
+
+def test_the_performance_pages_ratios_are_its_benchmark_files():
+    """The ratios performance.md's prose draws from its tables: oneDNN's convolutions and
+    weight gradients against XLA's (the layer totals), the step against ``fast``'s, and the
+    input pipeline against the two step rates it is set beside."""
+    import json
+
+    perf = ROOT / "docs" / "results" / "performance"
+    page = " ".join((ROOT / "docs" / "performance.md").read_text().split())
+    totals = json.loads((perf / "layers.json").read_text())["totals"]
+    step = {i: json.loads((perf / f"step_{i}.json").read_text())["results"][0] for i in ("onednn", "fast")}
+    conv = totals["fast"]["total_ms"] / totals["onednn"]["total_ms"]
+    dw = totals["fast"]["dw_ms"] / totals["onednn"]["dw_ms"]
+    ratio = step["onednn"]["step_median_s"] / step["fast"]["step_median_s"]
+    assert (f"convolutions {conv:.1f}x faster than XLA's, weight gradients {dw:.1f}x (the layer table), "
+            f"the step {ratio:.2f}x of `fast`'s") in page
+    pipeline = json.loads((perf / "pipeline.json").read_text())
+    best = max(r["prefetched_snippets_per_s"] for r in pipeline["results"])
+    slow, fast = (pipeline["step_consumes_snippets_per_s"][k] for k in ("0.77", "0.1"))
+    assert (f"at the paper's GPU step time (0.77 s) {slow:.1f} snippets/s, at an accelerator step of 0.1 s "
+            f"{fast:.0f}/s; the pipeline's best here, {best:.1f}/s through the prefetcher, is {best / slow:.1f}x "
+            f"the first and {best / fast:.2f}x the second") in page
