@@ -1,6 +1,6 @@
 """The method on real KITTI video: two real clips, map-free, several seeds.
 
-    .venv/bin/python experiments/real_clips.py --workdir runs/real_clips --seeds 0 1 2
+    .venv/bin/python experiments/real_clips.py --workdir runs/real_clips --seeds 0 1 2 3 4 --publish docs/real_clips
 
 Reads the two real 51-frame clips of ``../shared/data/kitti_real`` (raw drive 0009, city;
 odometry sequence 04, a straight road with ground-truth poses). No semantic maps exist for
@@ -133,7 +133,8 @@ def table(results: dict, baselines: dict, clips: dict, seeds, *, finetune_lr: fl
     for c in clips:
         labels[f"scratch_{c}"] = f"fit to {c}, from scratch"
         labels[f"fromsim_{c}"] = f"fit to {c}, from sim-to-real"
-        labels[f"finetune_{c}"] = f"fit to {c}, fine-tuned from sim-to-real" + (f" (lr {finetune_lr:g})" if finetune_lr else "")
+        rate = f" (lr {finetune_lr:g})" if finetune_lr else ""
+        labels[f"finetune_{c}"] = f"fit to {c}, fine-tuned from sim-to-real{rate}"
     cols = [(c, "abs_rel") for c in clips] + [(c, "a1") for c in clips]
     pose_clip = next((c for c, clip in clips.items() if clip.has_poses()), None)
     if pose_clip:
