@@ -45,6 +45,7 @@ from matplotlib.figure import Figure
 
 from sdjax import hostmem
 from sdjax.config import load_config
+from sdjax.data.io import resize_image
 from sdjax.jobs import clips as C
 from sdjax.train import load_trained, train
 
@@ -209,7 +210,7 @@ def publish(target: Path, workdir: Path, seed: int) -> None:
                 raise OSError(f"{fig}: not a readable PNG")
             h, w = image.shape[:2]
             if w > PUBLISH_WIDTH:
-                image = cv2.resize(image, (PUBLISH_WIDTH, round(h * PUBLISH_WIDTH / w)), interpolation=cv2.INTER_AREA)
+                image = resize_image(image, round(h * PUBLISH_WIDTH / w), PUBLISH_WIDTH)
             if not cv2.imwrite(str(target / fig.name), image, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
                 raise OSError(f"{target / fig.name}: could not write the image")
 
