@@ -102,18 +102,29 @@ def table(rows: dict[int, dict], base: dict) -> tuple[str, dict]:
 
 
 def render(numbers: dict) -> str:
-    """``seeds.json``'s numbers as the markdown table (the README's is checked against it)."""
+    """``seeds.json``'s numbers as the markdown table (the README's is checked against it).
+    A metric undefined on a run (KITTI's t_err and r_err on a drive shorter than 100 m) is
+    ``n/a``, and so are its mean and its seed count."""
     names, values, seeds = [name for name, *_ in COLUMNS], numbers["values"], numbers["seeds"]
+    defined = {n: bool(np.all(np.isfinite(values[n]))) and bool(np.isfinite(numbers["baseline"][n])) for n in names}
 
     def row(label, cells):
         return f"| {label} | " + " | ".join(cells) + " |"
 
+    def cell(v):
+        return f"{v:.4g}" if np.isfinite(v) else "n/a"
+
+    def mean(n):
+        if not np.all(np.isfinite(values[n])):
+            return "n/a"
+        return f"{np.mean(values[n]):.4g} ± {np.std(values[n], ddof=1) if len(seeds) > 1 else 0:.2g}"
+
     lines = [row("seed", names), "|" + "---|" * (len(COLUMNS) + 1)]
-    lines += [row(seed, (f"{values[n][i]:.4g}" for n in names)) for i, seed in enumerate(seeds)]
-    lines.append(row("mean ± std", (f"{np.mean(values[n]):.4g} ± "
-                                    f"{np.std(values[n], ddof=1) if len(seeds) > 1 else 0:.2g}" for n in names)))
-    lines.append(row("baseline (constant depth / Mean Odom.)", (f"{numbers['baseline'][n]:.4g}" for n in names)))
-    lines.append(row("seeds better than the baseline", (f"{numbers['beats'][n]}/{len(seeds)}" for n in names)))
+    lines += [row(seed, (cell(values[n][i]) for n in names)) for i, seed in enumerate(seeds)]
+    lines.append(row("mean ± std", (mean(n) for n in names)))
+    lines.append(row("baseline (constant depth / Mean Odom.)", (cell(numbers["baseline"][n]) for n in names)))
+    lines.append(row("seeds better than the baseline",
+                     (f"{numbers['beats'][n]}/{len(seeds)}" if defined[n] else "n/a" for n in names)))
     return "\n".join(lines)
 
 

@@ -274,10 +274,6 @@ def _eval_pose(args: argparse.Namespace) -> int:
                   gt=args.gt, drives=args.drives, frames=args.frames, out_dir=args.out,
                   show_progress=not args.no_progress, force=args.force)
     print(P.format_table(r["sequences"]))
-    short = [name for name, s in r["sequences"].items() if not np.isfinite(s["t_err"])]
-    if short:
-        print(f"\nt_err and r_err are undefined (nan) for {', '.join(short)}: KITTI's errors need a trajectory of at "
-              "least 100 m")
     _write_json(json_out, args.json, r)
     return 0
 

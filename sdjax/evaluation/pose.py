@@ -288,12 +288,19 @@ def motion_statistics(trajectories) -> dict:
 
 
 def format_table(results: dict[str, dict]) -> str:
-    """A markdown table like the paper's Table 2 (plus the trajectory errors)."""
+    """A markdown table like the paper's Table 2 (plus the trajectory errors). KITTI's
+    ``t_err`` and ``r_err`` are ``n/a`` for a trajectory shorter than its shortest segment
+    (and for a mean over such a row), with a line below the table that says so."""
     lines = ["| sequence | ATE 5-frame (m) | ATE 3-frame (m) | trajectory ATE (m) | t_err (%) | r_err (deg/100 m) "
              "| translation direction error (deg) | rotation gain |",
              "|---|---|---|---|---|---|---|---|"]
+    kitti = lambda v: f"{v:.2f}" if np.isfinite(v) else "n/a"  # noqa: E731
     for name, r in results.items():
         lines.append(f"| {name} | {r['ate_5_mean']:.4f} ± {r['ate_5_std']:.4f} | {r['ate_3_mean']:.4f} ± "
-                     f"{r['ate_3_std']:.4f} | {r['ate_rmse']:.3f} | {r['t_err']:.2f} | {r['r_err']:.2f} | "
+                     f"{r['ate_3_std']:.4f} | {r['ate_rmse']:.3f} | {kitti(r['t_err'])} | {kitti(r['r_err'])} | "
                      f"{r.get('t_angle_mean', float('nan')):.1f} | {r.get('rotation_gain', float('nan')):.2f} |")
+    short = [name for name, r in results.items() if not (np.isfinite(r["t_err"]) and np.isfinite(r["r_err"]))]
+    if short:
+        lines += ["", f"n/a ({', '.join(short)}): KITTI's t_err and r_err need a trajectory of at least "
+                      f"{LENGTHS[0]} m, its shortest segment; a mean over drives has them only where every drive does."]
     return "\n".join(lines)

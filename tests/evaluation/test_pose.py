@@ -236,3 +236,15 @@ def test_motion_statistics_of_a_known_drive():
         motion_statistics([np.stack(T), np.eye(4)[None]])
     with pytest.raises(ValueError, match="not all finite"):
         motion_statistics(np.full((3, 4, 4), np.nan))
+
+
+def test_the_table_says_why_kittis_errors_are_missing_on_a_short_drive():
+    from sdjax.evaluation.pose import format_table
+    short = GT09[:60]  # about 60 m: no 100 m segment
+    assert np.linalg.norm(short[-1, :3, 3] - short[0, :3, 3]) < 100
+    long_ = evaluate_pose(GT09[:200], relative_poses(GT09[:200]))
+    table = format_table({"long": long_, "short": evaluate_pose(short, relative_poses(short))})
+    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in table.splitlines() if line.startswith("| ")}
+    assert rows["short"][4:6] == ["n/a", "n/a"] and rows["long"][4] == f"{long_['t_err']:.2f}"
+    assert "nan" not in table and "n/a (short): KITTI's t_err and r_err need a trajectory of at least 100 m" in table
+    assert "n/a" not in format_table({"long": long_})

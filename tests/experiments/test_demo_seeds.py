@@ -92,3 +92,9 @@ def test_several_pose_drives_give_their_mean_and_an_undefined_metric_stays_nan(d
     md, numbers = demo_seeds.table({0: row}, base)
     assert np.isnan(numbers["values"]["t_err (%)"][0]) and numbers["beats"]["t_err (%)"] == 0
     assert numbers["beats"]["ATE 5-frame (m)"] == 1
+    # ... and the table says n/a for it, its mean and its seed count (no "0/1" for a
+    # metric no seed has), while the defined columns keep their numbers.
+    cells = {line.split(" | ")[0].lstrip("| "): line.strip("| ").split(" | ") for line in md.splitlines()}
+    column = list(numbers["values"]).index("t_err (%)") + 1
+    assert all(cells[label][column] == "n/a" for label in ("0", "mean ± std", "seeds better than the baseline"))
+    assert cells["seeds better than the baseline"][column - 1] == "1/1" and "nan" not in md
