@@ -299,8 +299,7 @@ def format_table(results: dict[str, dict]) -> str:
         lines.append(f"| {name} | {r['ate_5_mean']:.4f} ± {r['ate_5_std']:.4f} | {r['ate_3_mean']:.4f} ± "
                      f"{r['ate_3_std']:.4f} | {r['ate_rmse']:.3f} | {kitti(r['t_err'])} | {kitti(r['r_err'])} | "
                      f"{r.get('t_angle_mean', float('nan')):.1f} | {r.get('rotation_gain', float('nan')):.2f} |")
-    short = [name for name, r in results.items() if not (np.isfinite(r["t_err"]) and np.isfinite(r["r_err"]))]
-    if short:
-        lines += ["", f"n/a ({', '.join(short)}): KITTI's t_err and r_err need a trajectory of at least "
-                      f"{LENGTHS[0]} m, its shortest segment; a mean over drives has them only where every drive does."]
+    if not all(np.isfinite(r["t_err"]) and np.isfinite(r["r_err"]) for r in results.values()):
+        lines += ["", f"n/a: KITTI's t_err and r_err need a trajectory of at least {LENGTHS[0]} m (its shortest "
+                      "segment); a mean over drives has them only where every drive does."]
     return "\n".join(lines)

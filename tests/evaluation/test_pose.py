@@ -246,5 +246,5 @@ def test_the_table_says_why_kittis_errors_are_missing_on_a_short_drive():
     table = format_table({"long": long_, "short": evaluate_pose(short, relative_poses(short))})
     rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in table.splitlines() if line.startswith("| ")}
     assert rows["short"][4:6] == ["n/a", "n/a"] and rows["long"][4] == f"{long_['t_err']:.2f}"
-    assert "nan" not in table and "n/a (short): KITTI's t_err and r_err need a trajectory of at least 100 m" in table
+    assert "nan" not in table and "n/a: KITTI's t_err and r_err need a trajectory of at least 100 m" in table
     assert "n/a" not in format_table({"long": long_})
