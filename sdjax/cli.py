@@ -345,7 +345,7 @@ def _add_demo(sub) -> None:
     p = sub.add_parser(
         "demo",
         help="the main job: train on the synthetic world, evaluate on held-out drives, write a report",
-        description="Trains the small config on the built-in synthetic world (about 10 minutes on 2 CPU cores), "
+        description="Trains the small config on the built-in synthetic world (4-12 minutes on 2 CPU cores, by the CPU), "
         "evaluates depth and pose on held-out drives next to trivial baselines, and writes WORKDIR/report.md "
         "with tables and figures. Rerunning resumes from the latest checkpoint.",
     )

@@ -51,17 +51,20 @@ def test_the_widths_stated_are_the_configs():
 
 
 def test_the_training_time_stated_is_the_reports():
-    """'about N minutes' wherever the main job's time is stated is the committed report's
-    within 25 % (the report's run shared the machine for part of its time)."""
+    """'about N minutes', or the slow end of 'M-N minutes' (the time by the CPU), wherever the
+    main job's time is stated is the committed report's within 25 % (the report's run
+    shared the machine for part of its time)."""
     measured = _measured_minutes()
     found = 0
     for where, text in _texts().items():
-        for stated in re.findall(r"about (\d+) minutes", text):
+        for about, slowest in re.findall(r"(?:about (\d+)|\d+-(\d+)) minutes", text):
+            stated = about or slowest
             assert abs(int(stated) / measured - 1) <= 0.25, (where, stated, measured)
             found += 1
     assert found >= 3
     # Where the docs give the report's own figure, it is the report's.
     assert f"{measured} min of training" in _texts()["docs/results.md"]
+    assert f"{measured} on the AVX2 one that made the tables" in " ".join(_texts()["README.md"].split())
 
 
 @pytest.mark.parametrize("text, problem", [

@@ -4,7 +4,7 @@
 
 The paper's losses and weights (in sdjax's trainable forms, see docs/paper.md, "the paper
 says / sdjax does"), dual encoder, at 64 x 208 with the depth network slimmed to a quarter of
-its widths and the pose network to half; 1200 steps (about 10 minutes on 2 CPU cores) at a learning rate of 1e-3
+its widths and the pose network to half; 1200 steps (4-12 minutes on 2 CPU cores, by the CPU) at a learning rate of 1e-3
 instead of the paper's 2e-4, which is meant for 200K steps.
 """
 
