@@ -27,10 +27,14 @@ def test_the_pose_baseline_of_two_drives_follows_09_and_10_and_averages_them():
     pose = {"sequences": {n: dict(r, ate_5_mean=r["ate_5_mean"] / 2) for n, r in runs.items()}}
     pose |= {key: float(np.mean([r[key] for r in pose["sequences"].values()])) for key in POSE_HEADLINE}
     depth = base["depth"]
-    table = report_tables(depth, pose, base)["pose"].splitlines()
+    lines = report_tables(depth, pose, base)["pose"].splitlines()
+    table = [line for line in lines if line.startswith("|")]
     assert [row.split(" | ")[0] for row in table[2:]] == [
         "| sdjax, synthetic_1", "| Mean Odom., synthetic_1", "| sdjax, synthetic_2", "| Mean Odom., synthetic_2",
         "| sdjax, mean", "| Mean Odom., mean"]
     assert table[-1].split(" | ")[1].startswith(f"{base['pose']['ate_5_mean']:.4f} ± ")
+    # 12-frame drives are shorter than KITTI's 100 m error segments: the line under the table says so.
+    assert lines[-1].startswith("n/a: KITTI's t_err and r_err need a trajectory of at least 100 m")
     single = report_tables(depth, {"sequences": {"synthetic_1": runs["synthetic_1"]}}, {"depth": depth, "pose": one})
-    assert [row.split(" | ")[0] for row in single["pose"].splitlines()[2:]] == ["| sdjax", "| Mean Odom. (baseline)"]
+    assert [row.split(" | ")[0] for row in single["pose"].splitlines()[2:] if row.startswith("|")] == [
+        "| sdjax", "| Mean Odom. (baseline)"]
