@@ -34,6 +34,10 @@ def test_the_prose_states_the_seeds_file_gain():
     numbers = json.loads((README.parent / "docs" / "results" / "seeds.json").read_text())
     gain = 1 - np.mean(numbers["values"]["abs_rel"]) / numbers["baseline"]["abs_rel"]
     assert f"Depth is learned on every seed ({100 * gain:.0f} % below" in README.read_text()
+    # ... and the other machine's mean beside it is its file's (docs/results.md has the table).
+    other = json.loads((README.parent / "docs" / "results" / "seeds_avx512.json").read_text())["values"]["abs_rel"]
+    stated = f"AVX-512 EPYC the same command scores abs_rel {np.mean(other):.3f} ± {np.std(other, ddof=1):.3f}"
+    assert stated in " ".join(README.read_text().split())
 
 
 def test_the_real_clip_table_is_the_one_its_results_files_give():
