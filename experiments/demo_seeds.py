@@ -106,7 +106,7 @@ def render(numbers: dict) -> str:
     A metric undefined on a run (KITTI's t_err and r_err on a drive shorter than 100 m) is
     ``n/a``, and so are its mean and its seed count."""
     names, values, seeds = [name for name, *_ in COLUMNS], numbers["values"], numbers["seeds"]
-    defined = {n: bool(np.all(np.isfinite(values[n]))) and bool(np.isfinite(numbers["baseline"][n])) for n in names}
+    finite = {n: bool(np.all(np.isfinite(values[n]))) for n in names}
 
     def row(label, cells):
         return f"| {label} | " + " | ".join(cells) + " |"
@@ -115,7 +115,7 @@ def render(numbers: dict) -> str:
         return f"{v:.4g}" if np.isfinite(v) else "n/a"
 
     def mean(n):
-        if not np.all(np.isfinite(values[n])):
+        if not finite[n]:
             return "n/a"
         return f"{np.mean(values[n]):.4g} ± {np.std(values[n], ddof=1) if len(seeds) > 1 else 0:.2g}"
 
@@ -123,8 +123,9 @@ def render(numbers: dict) -> str:
     lines += [row(seed, (cell(values[n][i]) for n in names)) for i, seed in enumerate(seeds)]
     lines.append(row("mean ± std", (mean(n) for n in names)))
     lines.append(row("baseline (constant depth / Mean Odom.)", (cell(numbers["baseline"][n]) for n in names)))
+    counted = (finite[n] and np.isfinite(numbers["baseline"][n]) for n in names)
     lines.append(row("seeds better than the baseline",
-                     (f"{numbers['beats'][n]}/{len(seeds)}" if defined[n] else "n/a" for n in names)))
+                     (f"{numbers['beats'][n]}/{len(seeds)}" if c else "n/a" for n, c in zip(names, counted))))
     return "\n".join(lines)
 
 
