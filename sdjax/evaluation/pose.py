@@ -241,17 +241,41 @@ def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str 
     return out
 
 
-def mean_odometry(T_w_c: np.ndarray) -> np.ndarray:
-    """The paper's "Mean Odom." baseline of a ground-truth trajectory ``T_w_c [N, 4, 4]``:
-    ``[N - 1, 4, 4]`` adjacent-pair transforms, each the mean ground-truth pair motion
-    (translation and rotation vector averaged), in float64."""
-    rel = relative_poses(T_w_c)
+def mean_odometry(T_w_c: np.ndarray, *, over=None) -> np.ndarray:
+    """The "Mean Odom." baseline for a ground-truth trajectory ``T_w_c [N, 4, 4]``:
+    ``[N - 1, 4, 4]`` adjacent-pair transforms, every one the same mean ground-truth pair
+    motion (translation and rotation vector averaged), in float64.
+
+    ``over``: the trajectories (one ``[M, 4, 4]`` or a list) whose pairs, pooled, give that
+    mean. The paper (and SfMLearner before it) uses "the dataset mean of car motion": over
+    the training sequences' ground truth, KITTI 00-08, that reproduces its Table 2 row on
+    sequence 09 to the digits printed (0.032 +- 0.026 m; 10: 0.024 +- 0.023 m against the
+    printed 0.028 +- 0.023; tested). ``None`` (the default, what sdjax's tables use): the
+    scored trajectory's own pairs, a baseline that knows each drive's mean speed, heading
+    change and mounting direction, so at least as strong on a drive that turns one way.
+    """
+    T_w_c = np.asarray(T_w_c, np.float64)
+    if T_w_c.ndim != 3 or T_w_c.shape[1:] != (4, 4) or len(T_w_c) < 2:
+        raise ValueError(f"mean_odometry: expected poses T_w_c [N >= 2, 4, 4], got shape {T_w_c.shape}")
+    if over is None:
+        over = [T_w_c]
+    elif isinstance(over, np.ndarray) and over.ndim == 3:
+        over = [over]
+    rels = []
+    for k, T in enumerate(over):
+        T = np.asarray(T, np.float64)
+        if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 2:
+            raise ValueError(f"mean_odometry: over[{k}]: expected poses [M >= 2, 4, 4], got shape {T.shape}")
+        if not np.isfinite(T).all():
+            raise ValueError(f"mean_odometry: over[{k}]: the poses are not all finite")
+        rels.append(relative_poses(T))
+    rel = np.concatenate(rels)
     T = np.eye(4)
     T[:3, 3] = rel[:, :3, 3].mean(0)
     with jax.enable_x64(True):
         w = jax.vmap(so3_log)(jnp.asarray(rel[:, :3, :3], jnp.float64)).mean(0)
         T[:3, :3] = np.asarray(so3_exp(w))
-    return np.repeat(T[None], len(rel), axis=0)
+    return np.repeat(T[None], len(T_w_c) - 1, axis=0)
 
 
 def motion_statistics(trajectories) -> dict:

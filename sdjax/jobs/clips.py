@@ -183,7 +183,8 @@ def score_pose(model, params, clip: Clip, *, size: tuple[int, int], figure=None)
 
 
 def mean_odometry(clip: Clip) -> dict:
-    """The paper's "Mean Odom." baseline on the clip (every step the mean true motion)."""
+    """The "Mean Odom." baseline on the clip: every step the clip's own mean true motion
+    (``sdjax.evaluation.mean_odometry``'s default)."""
     T_gt = clip.trajectory()
     results = P.evaluate_pose(T_gt, P.mean_odometry(T_gt))
     results.pop("trajectory")

@@ -4,7 +4,7 @@ drives, write a report (``sdjax demo``).
 ``run_demo(workdir, config)`` trains (resuming if ``workdir`` holds a run), scores depth
 against the dense ground truth of held-out drives next to a trivial baseline (a constant
 depth map, median-scaled like the model: what a network that learned nothing scores) and
-pose next to the paper's "Mean Odom." baseline (every step the mean ground-truth motion),
+pose next to the "Mean Odom." baseline (every step the drive's own mean ground-truth motion),
 and writes ``<workdir>/report.md`` with the tables, a depth figure, a trajectory figure and
 the loss curve (the numbers also as ``eval_depth.json``, ``eval_pose.json`` and
 ``baselines.json``).

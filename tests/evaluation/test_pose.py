@@ -248,3 +248,42 @@ def test_the_table_says_why_kittis_errors_are_missing_on_a_short_drive():
     assert rows["short"][4:6] == ["n/a", "n/a"] and rows["long"][4] == f"{long_['t_err']:.2f}"
     assert "nan" not in table and "n/a: KITTI's t_err and r_err need a trajectory of at least 100 m" in table
     assert "n/a" not in format_table({"long": long_})
+
+
+def test_mean_odom_over_the_training_sequences_is_the_papers_table_2_row():
+    from sdjax.evaluation import mean_odometry
+
+    # The paper's (and SfMLearner's) "dataset mean of car motion": KITTI 00-08's ground truth.
+    train = [load_kitti_poses(f"{i:02d}") for i in range(9)]
+    r09 = evaluate_pose(GT09, mean_odometry(GT09, over=train))
+    assert (round(r09["ate_5_mean"], 3), round(r09["ate_5_std"], 3)) == (0.032, 0.026)  # Table 2, as printed
+    gt10 = load_kitti_poses("10")
+    r10 = evaluate_pose(gt10, mean_odometry(gt10, over=train))
+    # Printed 0.028 +- 0.023: the spread agrees, the mean does not (said in the docstring).
+    assert (round(r10["ate_5_mean"], 3), round(r10["ate_5_std"], 3)) == (0.024, 0.023)
+    # The default averages the scored trajectory's own pairs: on 09 a stronger baseline per
+    # 150-frame drive, as the synthetic held-out drives are.
+    own = np.mean([evaluate_pose(GT09[s:s + 150], mean_odometry(GT09[s:s + 150]))["ate_5_mean"]
+                   for s in range(0, 1500, 150)])
+    paper = np.mean([evaluate_pose(GT09[s:s + 150], mean_odometry(GT09[s:s + 150], over=train))["ate_5_mean"]
+                     for s in range(0, 1500, 150)])
+    assert own < 0.8 * paper
+
+
+def test_mean_odom_pools_the_pairs_it_is_given_and_refuses_bad_poses():
+    from sdjax.evaluation import mean_odometry
+
+    slow = chain(np.stack([_translation([0.0, 0.0, 0.5])] * 9))
+    fast = chain(np.stack([_translation([0.0, 0.0, 1.5])] * 3))
+    M = mean_odometry(slow, over=[slow, fast])
+    assert M.shape == (9, 4, 4)
+    assert M[0, 2, 3] == pytest.approx((9 * 0.5 + 3 * 1.5) / 12)
+    np.testing.assert_allclose(mean_odometry(slow), mean_odometry(slow, over=slow))
+    with pytest.raises(ValueError, match=r"over\[1\].*shape \(4, 4\)"):
+        mean_odometry(slow, over=[slow, np.eye(4)])
+    bad = fast.copy()
+    bad[1, 0, 3] = np.nan
+    with pytest.raises(ValueError, match=r"over\[0\].*not all finite"):
+        mean_odometry(slow, over=[bad])
+    with pytest.raises(ValueError, match=r"T_w_c \[N >= 2, 4, 4\].*\(1, 4, 4\)"):
+        mean_odometry(slow[:1])
