@@ -56,7 +56,9 @@ def run_one(workdir: Path, name: str, seed: int, steps: int, *, height: int, wid
     out = workdir / f"{name.replace(' ', '').replace(',', '_').replace('+', '_')}_seed{seed}"
     done = out / "results.json"
     if done.is_file():
-        return json.loads(done.read_text())
+        result = json.loads(done.read_text())
+        if result.get("steps") == steps:  # a run of other steps trains on (or is scored) again
+            return result
     terms, semantic = VARIANTS[name]
     base = load_config("synthetic_small")
     config = dataclasses.replace(base, steps=steps, seed=seed, height=height, width=width,

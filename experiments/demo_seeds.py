@@ -46,11 +46,16 @@ def _get(results: dict, path: tuple[str, ...]) -> float:
     return float("nan") if results is None else float(results)  # JSON's null: a metric undefined there (nan)
 
 
-def _load(files: dict[str, Path]) -> dict | None:
-    """A finished run's results, or None where a file is missing or unreadable."""
+def _load(files: dict[str, Path], *, step: int, pose_drives: int) -> dict | None:
+    """A finished run's results, or None where a file is missing or unreadable, or its pose
+    was scored at another step or on another number of drives than asked for (a folder
+    reused with ``--steps`` or ``--pose-drives`` changed: its numbers would not be this
+    table's)."""
     try:
         results = {k: json.loads(f.read_text()) for k, f in files.items()}
         pose = results["pose"]  # one drive's numbers, or the mean over several (eval_pose's top level)
+        if pose["step"] != step or pose["drives"] != pose_drives:
+            return None
         results["pose"] = next(iter(pose["sequences"].values())) if len(pose["sequences"]) == 1 else pose
         for _, source, path, _ in COLUMNS:  # every column is there
             _get(results[source], path)
@@ -75,17 +80,19 @@ def train_minutes(metrics: Path) -> dict[int, float]:
 def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool, sets: tuple[str, ...] = (),
              pose_drives: int = 1) -> dict:
     """One seed's main job: ``{"depth": ..., "pose": ...}``, read from its folder when it
-    finished there; otherwise (no results, or a damaged results file) the job runs, which
-    resumes from the folder's latest checkpoint and rewrites the results. ``sets`` are
+    finished there with these steps and pose drives; otherwise (no results, a damaged
+    results file, or results of another step or drive count) the job runs, which resumes
+    from the folder's latest checkpoint (training on to ``steps``, or only scoring again)
+    and rewrites the results. ``sets`` are
     config overrides (``KEY=VALUE``) after the seed's, for a variant of the main job;
     ``pose_drives`` its held-out pose drives (``sdjax demo --pose-drives``)."""
     out = workdir / f"seed{seed}"
     files = {"depth": out / "eval_depth.json", "pose": out / "eval_pose.json"}
-    results = _load(files)
+    config = load_config("synthetic_small", [f"seed={seed}", *([f"steps={steps}"] if steps else []), *sets])
+    results = _load(files, step=config.steps, pose_drives=pose_drives)
     if results is None:
-        sets = [f"seed={seed}", *([f"steps={steps}"] if steps else []), *sets]
-        jobs.run_demo(out, load_config("synthetic_small", sets), pose_drives=pose_drives, show_progress=show_progress)
-        results = _load(files)
+        jobs.run_demo(out, config, pose_drives=pose_drives, show_progress=show_progress)
+        results = _load(files, step=config.steps, pose_drives=pose_drives)
         if results is None:
             raise RuntimeError(f"demo_seeds: the main job of seed {seed} left no readable results in {out}")
     return results

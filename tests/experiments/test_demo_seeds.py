@@ -17,13 +17,14 @@ def demo_seeds():
     return load_script("demo_seeds")
 
 
-def _finished_run(folder: Path, abs_rel: float, ate_5: float) -> None:
+def _finished_run(folder: Path, abs_rel: float, ate_5: float, *, step: int = 1200, drives: int = 1) -> None:
     folder.mkdir(parents=True)
     depth = {"abs_rel": abs_rel, "a1": 1 - abs_rel, "dynamic": {"abs_rel": 2 * abs_rel}}
     seq = {"ate_5_mean": ate_5, "ate_3_mean": ate_5 / 2, "ate_rmse": 10 * ate_5, "t_err": 100 * ate_5,
            "r_err": 50 * ate_5}
     (folder / "eval_depth.json").write_text(json.dumps(depth))
-    (folder / "eval_pose.json").write_text(json.dumps({"sequences": {"synthetic_1": seq}}))
+    (folder / "eval_pose.json").write_text(json.dumps({"sequences": {"synthetic_1": seq}, "step": step,
+                                                       "drives": drives, **seq}))
 
 
 def test_reuses_finished_runs_and_counts_the_seeds_that_beat_each_baseline(demo_seeds, tmp_path):
@@ -69,8 +70,9 @@ def test_a_damaged_results_file_reruns_that_seed_only(demo_seeds, tmp_path, monk
 
     def fake_main_job(workdir, config, **kwargs):  # what the real job leaves: fresh results files
         calls.append((Path(workdir).name, config.seed))
-        (Path(workdir) / "eval_pose.json").write_text(json.dumps({"sequences": {"synthetic_1": {
-            "ate_5_mean": 0.05, "ate_3_mean": 0.02, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}}}))
+        seq = {"ate_5_mean": 0.05, "ate_3_mean": 0.02, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}
+        (Path(workdir) / "eval_pose.json").write_text(json.dumps({"sequences": {"synthetic_1": seq}, "step": config.steps,
+                                                                  "drives": kwargs["pose_drives"], **seq}))
 
     monkeypatch.setattr(demo_seeds.jobs, "run_demo", fake_main_job)
     rows = {s: demo_seeds.run_seed(tmp_path, s, steps=None, show_progress=False) for s in (0, 1)}
@@ -78,14 +80,37 @@ def test_a_damaged_results_file_reruns_that_seed_only(demo_seeds, tmp_path, monk
     assert rows[1]["pose"]["ate_5_mean"] == 0.05 and rows[0]["pose"]["ate_5_mean"] == 0.02
 
 
+def test_results_of_another_step_or_drive_count_are_not_reused(demo_seeds, tmp_path, monkeypatch):
+    # A folder copied to train on (--steps 3600) or scored anew (--pose-drives 10) has the
+    # old run's results in it: reading them would put a 1200-step, 1-drive row in the table.
+    _finished_run(tmp_path / "seed0", 0.2, 0.02)
+    calls = []
+
+    def fake_main_job(workdir, config, **kwargs):
+        calls.append((config.steps, kwargs["pose_drives"]))
+        n = kwargs["pose_drives"]
+        seq = {"ate_5_mean": 0.01 * n, "ate_3_mean": 0.01, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}
+        pose = {"sequences": {f"synthetic_{k + 1}": seq for k in range(n)}, "step": config.steps, "drives": n, **seq}
+        (Path(workdir) / "eval_pose.json").write_text(json.dumps(pose))
+
+    monkeypatch.setattr(demo_seeds.jobs, "run_demo", fake_main_job)
+    assert demo_seeds.run_seed(tmp_path, 0, steps=None, show_progress=False)["pose"]["ate_5_mean"] == 0.02
+    assert calls == []  # the config's 1200 steps and one drive: reused
+    demo_seeds.run_seed(tmp_path, 0, steps=3600, show_progress=False)
+    assert calls == [(3600, 1)]
+    row = demo_seeds.run_seed(tmp_path, 0, steps=3600, show_progress=False, pose_drives=10)
+    assert calls == [(3600, 1), (3600, 10)] and row["pose"]["ate_5_mean"] == 0.1
+
+
 def test_several_pose_drives_give_their_mean_and_an_undefined_metric_stays_nan(demo_seeds, tmp_path):
     _finished_run(tmp_path / "seed0", 0.2, 0.02)
     pose = json.loads((tmp_path / "seed0" / "eval_pose.json").read_text())
     first = pose["sequences"]["synthetic_1"]
     second = dict(first, ate_5_mean=0.04, t_err=None)  # eval_pose writes nan as JSON's null
-    pose = {"sequences": {"synthetic_1": first, "synthetic_2": second}, **first, "ate_5_mean": 0.03, "t_err": None}
+    pose = {"sequences": {"synthetic_1": first, "synthetic_2": second}, "step": 1200, "drives": 2, **first,
+            "ate_5_mean": 0.03, "t_err": None}
     (tmp_path / "seed0" / "eval_pose.json").write_text(json.dumps(pose))
-    row = demo_seeds.run_seed(tmp_path, 0, steps=None, show_progress=False)
+    row = demo_seeds.run_seed(tmp_path, 0, steps=None, show_progress=False, pose_drives=2)
     assert row["pose"]["ate_5_mean"] == 0.03  # the top level: the mean over the drives, not the first drive
     base = {"depth": {"abs_rel": 0.25, "a1": 0.5, "dynamic": {"abs_rel": 0.45}},
             "pose": {"ate_5_mean": 0.05, "ate_3_mean": 0.001, "ate_rmse": 1.0, "t_err": None, "r_err": 1.0}}

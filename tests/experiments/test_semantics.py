@@ -17,13 +17,14 @@ def semantics():
     return load_script("semantics")
 
 
-def _results(workdir: Path, abs_rel: float, ate_5: float) -> None:
-    """What a finished main job leaves that the experiment reads."""
+def _results(workdir: Path, abs_rel: float, ate_5: float, *, step: int = 7) -> None:
+    """What a finished main job leaves that the experiment reads (trained ``step`` steps,
+    its pose scored on one drive)."""
     workdir.mkdir(parents=True, exist_ok=True)
     per_class = {c: {"abs_rel": abs_rel * (i + 1)} for i, c in enumerate(("car", "pole", "traffic sign", "road"))}
     depth = {"abs_rel": abs_rel, "a1": 1 - abs_rel, "dynamic": {"abs_rel": 2 * abs_rel}, "per_class": per_class}
-    pose = {"sequences": {"synthetic_1": {"ate_5_mean": ate_5, "ate_3_mean": ate_5 / 2, "ate_rmse": 1.0,
-                                          "t_err": 1.0, "r_err": 1.0}}}
+    seq = {"ate_5_mean": ate_5, "ate_3_mean": ate_5 / 2, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}
+    pose = {"sequences": {"synthetic_1": seq}, "step": step, "drives": 1, **seq}
     (workdir / "metrics.jsonl").write_text(json.dumps({"step": 7, "steps_per_s": 7 / 30}) + "\n")  # 0.5 min
     (workdir / "eval_depth.json").write_text(json.dumps(depth))
     (workdir / "eval_pose.json").write_text(json.dumps(pose))
@@ -44,7 +45,7 @@ def test_each_row_is_the_main_job_with_its_change_run_seed_by_seed(semantics, tm
     def fake_main_job(workdir, config, **kwargs):
         row = {"all": "all", "map_free": "map-free", "RGB_only_encoder": "RGB-only encoder"}[Path(workdir).parent.name]
         calls.append((row, config.seed, config.steps, config.data.semantics, config.depth.semantic_encoder))
-        _results(Path(workdir), *RESULTS[row][config.seed])
+        _results(Path(workdir), *RESULTS[row][config.seed], step=config.steps)
 
     monkeypatch.setattr(sys.modules["demo_seeds"].jobs, "run_demo", fake_main_job)
     assert semantics.main(["--workdir", str(tmp_path), "--seeds", "0", "1", "--steps", "7", "--no-progress"]) == 0
