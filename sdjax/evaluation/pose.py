@@ -241,6 +241,25 @@ def evaluate_pose(gt_T_w_c: np.ndarray, pred_rel: np.ndarray, *, alignment: str 
     return out
 
 
+def _pooled_pairs(trajectories, what: str) -> np.ndarray:
+    """One ``T_w_c [N, 4, 4]`` or a list of them -> their adjacent-pair transforms, pooled
+    (``[sum(N - 1), 4, 4]``); each checked (shape, N >= 2, finite), an error naming
+    ``what`` and the trajectory's index."""
+    if isinstance(trajectories, np.ndarray) and trajectories.ndim == 3:
+        trajectories = [trajectories]
+    rels = []
+    for k, T in enumerate(trajectories):
+        T = np.asarray(T, np.float64)
+        if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 2:
+            raise ValueError(f"{what} {k}: expected poses [N >= 2, 4, 4], got shape {T.shape}")
+        if not np.isfinite(T).all():
+            raise ValueError(f"{what} {k}: the poses are not all finite")
+        rels.append(relative_poses(T))
+    if not rels:
+        raise ValueError(f"{what}: none given")
+    return np.concatenate(rels)
+
+
 def mean_odometry(T_w_c: np.ndarray, *, over=None) -> np.ndarray:
     """The "Mean Odom." baseline for a ground-truth trajectory ``T_w_c [N, 4, 4]``:
     ``[N - 1, 4, 4]`` adjacent-pair transforms, every one the same mean ground-truth pair
@@ -257,19 +276,7 @@ def mean_odometry(T_w_c: np.ndarray, *, over=None) -> np.ndarray:
     T_w_c = np.asarray(T_w_c, np.float64)
     if T_w_c.ndim != 3 or T_w_c.shape[1:] != (4, 4) or len(T_w_c) < 2:
         raise ValueError(f"mean_odometry: expected poses T_w_c [N >= 2, 4, 4], got shape {T_w_c.shape}")
-    if over is None:
-        over = [T_w_c]
-    elif isinstance(over, np.ndarray) and over.ndim == 3:
-        over = [over]
-    rels = []
-    for k, T in enumerate(over):
-        T = np.asarray(T, np.float64)
-        if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 2:
-            raise ValueError(f"mean_odometry: over[{k}]: expected poses [M >= 2, 4, 4], got shape {T.shape}")
-        if not np.isfinite(T).all():
-            raise ValueError(f"mean_odometry: over[{k}]: the poses are not all finite")
-        rels.append(relative_poses(T))
-    rel = np.concatenate(rels)
+    rel = _pooled_pairs([T_w_c] if over is None else over, "mean_odometry: over")
     T = np.eye(4)
     T[:3, 3] = rel[:, :3, 3].mean(0)
     with jax.enable_x64(True):
@@ -287,19 +294,7 @@ def motion_statistics(trajectories) -> dict:
     below its usual direction (each moving pair's translation's vertical angle in the
     camera frame, about their median: a camera on a car travels along its mounting angle;
     nan without a moving pair)."""
-    if isinstance(trajectories, np.ndarray) and trajectories.ndim == 3:
-        trajectories = [trajectories]
-    rels = []
-    for k, T in enumerate(trajectories):
-        T = np.asarray(T, np.float64)
-        if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) < 2:
-            raise ValueError(f"motion_statistics: trajectory {k}: expected poses [N >= 2, 4, 4], got shape {T.shape}")
-        if not np.isfinite(T).all():
-            raise ValueError(f"motion_statistics: trajectory {k}: the poses are not all finite")
-        rels.append(relative_poses(T))
-    if not rels:
-        raise ValueError("motion_statistics: no trajectories")
-    rel = np.concatenate(rels)
+    rel = _pooled_pairs(trajectories, "motion_statistics: trajectory")
     speed = np.linalg.norm(rel[:, :3, 3], axis=1)
     yaw = np.abs(yaw_degrees(rel))
     p50, p90, p99 = np.percentile(yaw, [50, 90, 99])

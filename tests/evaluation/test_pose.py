@@ -279,11 +279,11 @@ def test_mean_odom_pools_the_pairs_it_is_given_and_refuses_bad_poses():
     assert M.shape == (9, 4, 4)
     assert M[0, 2, 3] == pytest.approx((9 * 0.5 + 3 * 1.5) / 12)
     np.testing.assert_allclose(mean_odometry(slow), mean_odometry(slow, over=slow))
-    with pytest.raises(ValueError, match=r"over\[1\].*shape \(4, 4\)"):
+    with pytest.raises(ValueError, match=r"over 1: expected poses \[N >= 2, 4, 4\], got shape \(4, 4\)"):
         mean_odometry(slow, over=[slow, np.eye(4)])
     bad = fast.copy()
     bad[1, 0, 3] = np.nan
-    with pytest.raises(ValueError, match=r"over\[0\].*not all finite"):
+    with pytest.raises(ValueError, match=r"over 0: the poses are not all finite"):
         mean_odometry(slow, over=[bad])
     with pytest.raises(ValueError, match=r"T_w_c \[N >= 2, 4, 4\].*\(1, 4, 4\)"):
         mean_odometry(slow[:1])
