@@ -101,10 +101,18 @@ def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool
 def table(rows: dict[int, dict], base: dict) -> tuple[str, dict]:
     """The markdown table and its numbers."""
     values = {name: [_get(r[source], path) for r in rows.values()] for name, source, path, _ in COLUMNS}
-    baseline = {name: _get(base[source], path) for name, source, path, _ in COLUMNS}
-    beats = {name: sum((v < baseline[name]) if lower else (v > baseline[name]) for v in values[name])
-             for name, _, _, lower in COLUMNS}
+
+    def against(source_of):
+        baseline = {name: _get(base[source_of(source)], path) if source_of(source) in base else float("nan")
+                    for name, source, path, _ in COLUMNS}
+        beats = {name: sum((v < baseline[name]) if lower else (v > baseline[name]) for v in values[name])
+                 for name, _, _, lower in COLUMNS}
+        return baseline, beats
+
+    baseline, beats = against(lambda source: source)
     numbers = {"values": values, "baseline": baseline, "beats": beats, "seeds": list(rows)}
+    if "pose_paper" in base:  # the paper's Mean Odom. (the training drives' mean motion); no depth
+        numbers["baseline_paper"], numbers["beats_paper"] = against(lambda source: f"{source}_paper")
     return render(numbers), numbers
 
 
@@ -129,10 +137,18 @@ def render(numbers: dict) -> str:
     lines = [row("seed", names), "|" + "---|" * (len(COLUMNS) + 1)]
     lines += [row(seed, (cell(values[n][i]) for n in names)) for i, seed in enumerate(seeds)]
     lines.append(row("mean ± std", (mean(n) for n in names)))
+    def count(baseline, beats):
+        counted = (finite[n] and np.isfinite(baseline[n]) for n in names)
+        return (f"{beats[n]}/{len(seeds)}" if c else "n/a" for n, c in zip(names, counted))
+
     lines.append(row("baseline (constant depth / Mean Odom.)", (cell(numbers["baseline"][n]) for n in names)))
-    counted = (finite[n] and np.isfinite(numbers["baseline"][n]) for n in names)
-    lines.append(row("seeds better than the baseline",
-                     (f"{numbers['beats'][n]}/{len(seeds)}" if c else "n/a" for n, c in zip(names, counted))))
+    lines.append(row("seeds better than the baseline", count(numbers["baseline"], numbers["beats"])))
+    if "baseline_paper" in numbers:  # the paper's Mean Odom.: pose columns only
+        pose = [source == "pose" for _, source, _, _ in COLUMNS]
+        lines.append(row("Mean Odom. as the paper's (the training drives' mean)",
+                         (cell(numbers["baseline_paper"][n]) if p else "—" for n, p in zip(names, pose))))
+        lines.append(row("seeds better than it", (c if p else "—" for c, p in
+                                                  zip(count(numbers["baseline_paper"], numbers["beats_paper"]), pose))))
     return "\n".join(lines)
 
 

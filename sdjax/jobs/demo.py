@@ -22,7 +22,8 @@ from matplotlib.figure import Figure
 
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs.evaluate import TrainedRun, eval_depth, eval_pose, pose_headline, save_json, synthetic_drives
+from sdjax.jobs.evaluate import (TrainedRun, eval_depth, eval_pose, pose_headline, save_json, synthetic_drives,
+                                 training_trajectories)
 from sdjax.outputs import Outputs
 from sdjax.train import health, train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
@@ -67,9 +68,12 @@ def _loss_curve(rows: list[dict], out: Path) -> Path:
 def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_drives: int = 1, pose_frames: int = 150,
               run: TrainedRun | None = None) -> dict:
     """The two trivial baselines of the demo's held-out drives, as ``run_demo`` scores them:
-    ``{"depth": constant depth (median-scaled), "pose": the "Mean Odom." baseline}``, the
-    pose per drive under ``"sequences"`` (named as ``eval_pose`` names them) and their
-    mean at the top level.
+    ``{"depth": constant depth (median-scaled), "pose": the "Mean Odom." baseline,
+    "pose_paper": Mean Odom. as the paper takes it}``, each pose per drive under
+    ``"sequences"`` (named as ``eval_pose`` names them) and their mean at the top level.
+    ``"pose"`` moves every pair by the drive's own mean motion, ``"pose_paper"`` by the mean
+    motion of the run's training drives (``training_trajectories``; the paper's "dataset
+    mean of car motion", ``sdjax.evaluation.mean_odometry``).
 
     They depend on the resolution, the label noise and the drive sizes, not on the seed
     (the test drives are fixed). With ``run``, its rendered test drives are used (the
@@ -85,14 +89,17 @@ def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_dri
     gts = [f["depth"] for f in frames]
     constant = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none",
                                 dynamic=[f["dynamic"] for f in frames])
-    pose = {"sequences": {}}
-    for k, drive in enumerate(drives):
-        T_gt = drive.world.T_w_c.astype(np.float64)
-        mean_odom = P.evaluate_pose(T_gt, P.mean_odometry(T_gt))
-        mean_odom.pop("trajectory")
-        pose["sequences"][f"synthetic_{k + 1}"] = mean_odom
-    pose |= pose_headline(pose["sequences"])
-    return {"depth": constant, "pose": pose}
+    training = training_trajectories(config)
+    out = {"depth": constant}
+    for key, over in (("pose", None), ("pose_paper", training)):
+        pose = {"sequences": {}}
+        for k, drive in enumerate(drives):
+            T_gt = drive.world.T_w_c.astype(np.float64)
+            mean_odom = P.evaluate_pose(T_gt, P.mean_odometry(T_gt, over=over))
+            mean_odom.pop("trajectory")
+            pose["sequences"][f"synthetic_{k + 1}"] = mean_odom
+        out[key] = pose | pose_headline(pose["sequences"])
+    return out
 
 
 #: What the main job writes in its workdir besides the training run's files.
@@ -146,15 +153,23 @@ def report_tables(depth: dict, pose: dict, base: dict) -> dict[str, str]:
     if depth.get("per_class"):
         tables["per class"] = D.format_table(dict(sorted(depth["per_class"].items(),
                                                          key=lambda kv: -kv[1]["pixels"])[:8]))
+    # The paper's form of Mean Odom. where baselines.json has it.
+    paper = base.get("pose_paper")
     if len(pose["sequences"]) == 1:
+        paper = {PAPER_MEAN_ODOM: paper} if paper else {}
         tables["pose"] = P.format_table({"sdjax": next(iter(pose["sequences"].values())),
-                                         "Mean Odom. (baseline)": mean_odom})
+                                         "Mean Odom. (baseline)": mean_odom} | paper)
     else:
+        paper = {f"{PAPER_MEAN_ODOM}, mean": paper} if paper else {}
         rows = {}
         for name, seq in pose["sequences"].items():
             rows |= {f"sdjax, {name}": seq, f"Mean Odom., {name}": mean_odom["sequences"][name]}
-        tables["pose"] = P.format_table(rows | {"sdjax, mean": pose, "Mean Odom., mean": mean_odom})
+        tables["pose"] = P.format_table(rows | {"sdjax, mean": pose, "Mean Odom., mean": mean_odom} | paper)
     return tables
+
+
+#: The report's row of the paper's Mean Odom. (``baselines``' ``"pose_paper"``).
+PAPER_MEAN_ODOM = "Mean Odom. as the paper's (the training drives' mean)"
 
 
 def _follows(drive) -> str:

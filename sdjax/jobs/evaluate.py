@@ -64,6 +64,15 @@ def synthetic_drives(config, *, drives: int, frames: int) -> list[SyntheticDrive
                       motion=config.data.motion, semantic_noise=config.data.semantic_noise)
 
 
+def training_trajectories(config) -> list[np.ndarray]:
+    """The camera poses ``T_w_c [frames, 4, 4]`` of ``config``'s synthetic training drives
+    (the worlds only: nothing is rendered), what the paper's "Mean Odom." averages
+    (``sdjax.evaluation.mean_odometry(..., over=...)``)."""
+    d = config.data
+    spec = SplitSpec(d.train_drives, d.frames_per_drive, config.height, config.width)
+    return [drive.world.T_w_c.astype(np.float64) for drive in make_split("train", spec, motion=d.motion)]
+
+
 @dataclasses.dataclass(eq=False)
 class TrainedRun:
     """A run's checkpoint, read once, and the synthetic test frames it is scored on,

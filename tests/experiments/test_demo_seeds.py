@@ -123,3 +123,20 @@ def test_several_pose_drives_give_their_mean_and_an_undefined_metric_stays_nan(d
     column = list(numbers["values"]).index("t_err (%)") + 1
     assert all(cells[label][column] == "n/a" for label in ("0", "mean ± std", "seeds better than the baseline"))
     assert cells["seeds better than the baseline"][column - 1] == "1/1" and "nan" not in md
+
+
+def test_the_papers_mean_odom_gets_its_own_rows_where_the_baselines_have_it(demo_seeds, tmp_path):
+    for seed, (abs_rel, ate_5) in {0: (0.2, 0.02), 1: (0.3, 0.04)}.items():
+        _finished_run(tmp_path / f"seed{seed}", abs_rel, ate_5)
+    rows = {s: demo_seeds.run_seed(tmp_path, s, steps=None, show_progress=False) for s in (0, 1)}
+    pose = {"ate_5_mean": 0.03, "ate_3_mean": 0.001, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}
+    base = {"depth": {"abs_rel": 0.25, "a1": 0.5, "dynamic": {"abs_rel": 0.45}}, "pose": pose}
+    md_without, _ = demo_seeds.table(rows, base)
+    md, numbers = demo_seeds.table(rows, base | {"pose_paper": dict(pose, ate_5_mean=0.05)})
+    assert md.startswith(md_without + "\n")  # the same table, two rows more
+    label, *cells = md.splitlines()[-2].strip("| ").split(" | ")
+    assert label == "Mean Odom. as the paper's (the training drives' mean)"
+    assert cells[:3] == ["—"] * 3 and cells[3] == "0.05"  # no depth; its 5-frame ATE
+    counts = md.splitlines()[-1].strip("| ").split(" | ")
+    assert counts[0] == "seeds better than it" and counts[1:4] == ["—"] * 3 and counts[4] == "2/2"
+    assert numbers["beats_paper"]["ATE 5-frame (m)"] == 2 and numbers["beats"]["ATE 5-frame (m)"] == 1

@@ -31,10 +31,33 @@ def test_the_pose_baseline_of_two_drives_follows_09_and_10_and_averages_them():
     table = [line for line in lines if line.startswith("|")]
     assert [row.split(" | ")[0] for row in table[2:]] == [
         "| sdjax, synthetic_1", "| Mean Odom., synthetic_1", "| sdjax, synthetic_2", "| Mean Odom., synthetic_2",
-        "| sdjax, mean", "| Mean Odom., mean"]
-    assert table[-1].split(" | ")[1].startswith(f"{base['pose']['ate_5_mean']:.4f} ± ")
+        "| sdjax, mean", "| Mean Odom., mean", "| Mean Odom. as the paper's (the training drives' mean), mean"]
+    assert table[-2].split(" | ")[1].startswith(f"{base['pose']['ate_5_mean']:.4f} ± ")
+    assert table[-1].split(" | ")[1].startswith(f"{base['pose_paper']['ate_5_mean']:.4f} ± ")
     # 12-frame drives are shorter than KITTI's 100 m error segments: the line under the table says so.
     assert lines[-1].startswith("n/a: KITTI's t_err and r_err need a trajectory of at least 100 m")
     single = report_tables(depth, {"sequences": {"synthetic_1": runs["synthetic_1"]}}, {"depth": depth, "pose": one})
     assert [row.split(" | ")[0] for row in single["pose"].splitlines()[2:] if row.startswith("|")] == [
         "| sdjax", "| Mean Odom. (baseline)"]
+
+
+def test_the_papers_mean_odom_is_the_training_drives_mean_motion():
+    from sdjax.evaluation import evaluate_pose, mean_odometry
+    from sdjax.jobs.evaluate import training_trajectories
+
+    config = load_config("synthetic_small", SETS)
+    base = baselines(config, depth_drives=1, depth_frames=3, pose_drives=2, pose_frames=12)
+    training = training_trajectories(config)
+    assert len(training) == config.data.train_drives
+    assert all(T.shape == (config.data.frames_per_drive, 4, 4) for T in training)
+    for drive, name in zip(synthetic_drives(config, drives=2, frames=12), ("synthetic_1", "synthetic_2")):
+        T_gt = drive.world.T_w_c.astype(np.float64)
+        expected = evaluate_pose(T_gt, mean_odometry(T_gt, over=training))["ate_5_mean"]
+        assert base["pose_paper"]["sequences"][name]["ate_5_mean"] == expected
+        # Not the drive's own mean: a constant motion that did not see this drive.
+        assert base["pose_paper"]["sequences"][name]["ate_5_mean"] != base["pose"]["sequences"][name]["ate_5_mean"]
+    # A report table of results without it (an older baselines.json) has no such row.
+    old = {k: v for k, v in base.items() if k != "pose_paper"}
+    pose = base["pose"]
+    assert "the paper's" not in report_tables(base["depth"], pose, old)["pose"]
+    assert "the paper's" in report_tables(base["depth"], pose, base)["pose"]
