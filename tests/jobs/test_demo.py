@@ -48,6 +48,12 @@ def test_the_papers_mean_odom_is_the_training_drives_mean_motion():
     config = load_config("synthetic_small", SETS)
     base = baselines(config, depth_drives=1, depth_frames=3, pose_drives=2, pose_frames=12)
     training = training_trajectories(config)
+    # The very drives training serves (same split, segments and worlds).
+    from sdjax.data.sources import make_source
+
+    small = load_config("synthetic_small", SETS + ["data.train_drives=2", "data.frames_per_drive=5"])
+    few = training_trajectories(small)
+    assert len(few) == 2 and all(np.array_equal(T, d.world.T_w_c) for T, d in zip(few, make_source(small).drives))
     assert len(training) == config.data.train_drives
     assert all(T.shape == (config.data.frames_per_drive, 4, 4) for T in training)
     for drive, name in zip(synthetic_drives(config, drives=2, frames=12), ("synthetic_1", "synthetic_2")):
