@@ -8,9 +8,12 @@ Runs ``sdjax.jobs.run_demo`` once per seed in ``<workdir>/seed<N>`` (the seed se
 initialisation and the data order; the held-out drives and the baselines are the same for
 every seed), reusing a finished run and resuming an interrupted one, then writes
 ``<workdir>/seeds.md`` and ``seeds.json``: one row per seed, the mean ± std, the two
-trivial baselines, and how many seeds beat each baseline. One run's numbers alone can
-mislead: rounding alone (another CPU, another convolution kernel) sends the same seed
-along another trajectory, and at this budget the 5-frame ATE moves by a third.
+trivial baselines (Mean Odom. in two forms: each drive's own mean motion, and the paper's,
+the training drives' mean), and how many seeds beat each baseline. One run's numbers alone
+can mislead: rounding alone (another CPU, another convolution kernel) sends the same seed
+along another trajectory, and at this budget the 5-frame ATE moves by a third. Two
+held-out pose drives are a small sample of KITTI's 09 and 10: ``--pose-drives 10`` scores
+five of each (about 30 s more a seed; a finished folder is scored again, not retrained).
 """
 
 from __future__ import annotations
