@@ -20,7 +20,10 @@ For a run on the synthetic world (``sdjax train`` or ``sdjax demo``):
 
 Section 1 also says where the translation's direction goes wrong
 (``sdjax.evaluation.sideways_coupling``): the sideways error's std, its fit on the true yaw
-and on the yaw error (degrees of sideways error per degree), and what the fit leaves.
+and on the yaw error (degrees of sideways error per degree), and what the fit leaves; and
+which part of the prediction its 5-frame ATE comes from (``sdjax.evaluation.ate_parts``:
+the ATE with the true rotation, the true translation direction or the true translation
+length put in), beside Mean Odom.'s.
 
 A gain near 0 while the true pose (at the prediction's scale) lowers the objective means
 the network has not learned what the loss asks for (budget, data); a loss that does not
@@ -41,7 +44,9 @@ import numpy as np
 
 from sdjax import losses
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
-from sdjax.evaluation import mean_odometry, relative_poses, rotation_gain, sideways_coupling, yaw_degrees
+from sdjax.evaluation import (ate_parts, mean_odometry, relative_poses, rotation_gain, sideways_coupling, snippet_ate,
+                              yaw_degrees)
+from sdjax.evaluation.pose import ATE_PARTS
 from sdjax.jobs.evaluate import TrainedRun, synthetic_drives
 from sdjax.models import predict_pair_poses
 from sdjax.train.step import forward
@@ -61,7 +66,10 @@ def gains(run: TrainedRun, drives) -> list[dict]:
                      "mean_odom_rotation_gain": rotation_gain(true_rel, mean_odometry(gt)),
                      "true_yaw_deg_per_frame": float(np.abs(yaw_degrees(true_rel)).mean()),
                      "predicted_yaw_deg_per_frame": float(np.abs(yaw_degrees(pred_rel)).mean()),
-                     "sideways": sideways_coupling(true_rel, pred_rel)})
+                     "sideways": sideways_coupling(true_rel, pred_rel),
+                     "ate_5_parts": ate_parts(true_rel, pred_rel) if drive.length >= 5 else None,
+                     "mean_odom_ate_5": (float(np.mean(snippet_ate(true_rel, mean_odometry(gt), 5)))
+                                         if drive.length >= 5 else None)})
     return rows
 
 
@@ -128,6 +136,10 @@ def markdown(r: dict) -> str:
               f"{g['true_yaw_deg_per_frame']:.3f} | {g['predicted_yaw_deg_per_frame']:.3f} | "
               f"{g['sideways']['error_std']:.2f} | {g['sideways']['per_true_yaw']:+.2f} | "
               f"{g['sideways']['per_yaw_error']:+.2f} | {g['sideways']['residual_std']:.2f} |" for g in r["gains"]]
+    lines += ["", "| drive | 5-frame ATE (m) | with the true rotation | with the true direction | with the true length "
+              "| Mean Odom.'s |", "|---|---|---|---|---|---|"]
+    lines += [f"| {g['drive']} | " + " | ".join(f"{g['ate_5_parts'][k]:.4f}" for k in ATE_PARTS)
+              + f" | {g['mean_odom_ate_5']:.4f} |" for g in r["gains"] if g["ate_5_parts"]]
     lines += ["", "| poses (trained depth, training snippets) | total - prediction's | L_img - prediction's | total lower on |",
               "|---|---|---|---|"]
     lines += [f"| {name} | {v['total_change']:+.5f} | {v['img_change']:+.5f} | {100 * v['lower_share']:.0f} % of "

@@ -156,6 +156,36 @@ def rotation_gain(gt_rel: np.ndarray, pred_rel: np.ndarray) -> float:
     return float(np.sum(w_pred * w_gt) / norm) if norm > 1e-18 else float("nan")
 
 
+#: ``ate_parts``' keys: the prediction, then each part of it replaced by the truth.
+ATE_PARTS = ("prediction", "true rotation", "true direction", "true length")
+
+
+def ate_parts(gt_rel: np.ndarray, pred_rel: np.ndarray, *, length: int = 5) -> dict[str, float]:
+    """Which part of a pose prediction its snippet ATE comes from: the mean ``length``-frame
+    ``snippet_ate`` of the prediction, and of the prediction with one part of every pair
+    ``[N, 4, 4]`` replaced by the truth: its rotation (``"true rotation"``), its
+    translation's direction at the predicted length (``"true direction"``), its
+    translation's length in the predicted direction (``"true length"``). The part whose
+    truth lowers the ATE most is what keeps the prediction from the truth; a prediction
+    right but for one part scores 0 with that part true. Where a direction is undefined (a
+    translation of length 0), ``"true direction"`` keeps the predicted translation and
+    ``"true length"`` takes the true one.
+    """
+    gt_rel, pred_rel = np.asarray(gt_rel, np.float64), np.asarray(pred_rel, np.float64)
+    if gt_rel.shape != pred_rel.shape or gt_rel.ndim != 3 or gt_rel.shape[1:] != (4, 4):
+        raise ValueError(f"ate_parts: expected two [N, 4, 4] pair poses, got {gt_rel.shape} and {pred_rel.shape}")
+    t_gt, t_pred = gt_rel[:, :3, 3], pred_rel[:, :3, 3]
+    n_gt, n_pred = (np.linalg.norm(t, axis=1, keepdims=True) for t in (t_gt, t_pred))
+    both = (n_gt > 0) & (n_pred > 0)
+    safe = lambda n: np.where(n > 0, n, 1.0)  # noqa: E731
+    variants = {"prediction": pred_rel, "true rotation": pred_rel.copy(), "true direction": pred_rel.copy(),
+                "true length": pred_rel.copy()}
+    variants["true rotation"][:, :3, :3] = gt_rel[:, :3, :3]
+    variants["true direction"][:, :3, 3] = np.where(both, t_gt / safe(n_gt) * n_pred, t_pred)
+    variants["true length"][:, :3, 3] = np.where(both, t_pred / safe(n_pred) * n_gt, t_gt)
+    return {key: float(np.mean(snippet_ate(gt_rel, v, length))) for key, v in variants.items()}
+
+
 #: Below this many metres per frame a frame counts as stopped (KITTI drives at ~1 m/frame).
 STOPPED_M_PER_FRAME = 0.1
 

@@ -287,3 +287,26 @@ def test_mean_odom_pools_the_pairs_it_is_given_and_refuses_bad_poses():
         mean_odometry(slow, over=[bad])
     with pytest.raises(ValueError, match=r"T_w_c \[N >= 2, 4, 4\].*\(1, 4, 4\)"):
         mean_odometry(slow[:1])
+
+
+def test_ate_parts_find_the_one_wrong_part_of_a_prediction():
+    from sdjax.evaluation import ate_parts
+
+    gt_rel = relative_poses(GT09[0:41])  # real turns, real speed changes
+    tilt = _yaw(np.radians(3.0))[:3, :3]
+    parts = {"direction": gt_rel.copy(), "length": gt_rel.copy(), "rotation": gt_rel.copy()}
+    parts["direction"][:, :3, 3] = gt_rel[:, :3, 3] @ tilt.T  # travels 3 deg to the side
+    parts["length"][:, :3, 3] *= np.linspace(0.6, 1.4, len(gt_rel))[:, None]  # a drifting scale
+    parts["rotation"][:, :3, :3] = np.eye(3)  # drives straight through the turns
+    for wrong, pred in parts.items():
+        r = ate_parts(gt_rel, pred)
+        assert r["prediction"] > 1e-3, wrong
+        assert r[f"true {wrong}"] == pytest.approx(0.0, abs=1e-9), (wrong, r)
+        assert all(r[k] > 1e-4 for k in ("true rotation", "true direction", "true length") if k != f"true {wrong}"), r
+        assert r["prediction"] == pytest.approx(np.mean(snippet_ate(gt_rel, pred, 5)))
+    # A pair standing still keeps a defined result (no division by a zero length).
+    still = gt_rel.copy()
+    still[3, :3, 3] = 0.0
+    assert np.isfinite(list(ate_parts(gt_rel, still).values())).all()
+    with pytest.raises(ValueError, match=r"ate_parts: expected two \[N, 4, 4\] pair poses, got \(40, 4, 4\) and \(39, 4, 4\)"):
+        ate_parts(gt_rel, gt_rel[1:])

@@ -33,8 +33,16 @@ def test_the_gains_and_the_objective_at_the_true_rotation(trained_tiny, tmp_path
     # Turning every true rotation the other way costs more than taking it as it is (measured:
     # +0.021 against +0.010 on the learned run, whose translations make up for its rotations).
     assert o["true rotation mirrored"]["total_change"] > o["true rotation, predicted translation"]["total_change"]
+    # Where the 5-frame ATE comes from, per drive, beside Mean Odom.'s (12 frames: 8 snippets).
+    from sdjax.evaluation import ate_parts
+
+    parts = r["gains"][0]["ate_5_parts"]
+    assert list(parts) == ["prediction", "true rotation", "true direction", "true length"]
+    assert all(v >= 0 for v in parts.values()) and r["gains"][0]["mean_odom_ate_5"] > 0
+    assert ate_parts(true_rel, true_rel)["prediction"] == pytest.approx(0.0, abs=1e-12)
     out = capsys.readouterr().out
     assert "| held-out 1 | 12 |" in out and "| true rotation mirrored |" in out and "per deg of yaw error" in out
+    assert f"| held-out 1 | {parts['prediction']:.4f} | {parts['true rotation']:.4f} |" in out
 
 
 def test_bad_arguments_are_named(tmp_path, capsys):
