@@ -299,9 +299,11 @@ def mean_odometry(T_w_c: np.ndarray, *, over=None) -> np.ndarray:
     mean. The paper (and SfMLearner before it) uses "the dataset mean of car motion": over
     the training sequences' ground truth, KITTI 00-08, that reproduces its Table 2 row on
     sequence 09 to the digits printed (0.032 +- 0.026 m; 10: 0.024 +- 0.023 m against the
-    printed 0.028 +- 0.023; tested). ``None`` (the default, what sdjax's tables use): the
+    printed 0.028 +- 0.023; tested). ``None`` (the default, sdjax's "Mean Odom."): the
     scored trajectory's own pairs, a baseline that knows each drive's mean speed, heading
-    change and mounting direction, so at least as strong on a drive that turns one way.
+    change and mounting direction: the stronger one on a drive that keeps turning one way
+    (real 150-frame cuts of 09: 0.025 m against the training mean's 0.031; tested), not on
+    every set of drives.
     """
     T_w_c = np.asarray(T_w_c, np.float64)
     if T_w_c.ndim != 3 or T_w_c.shape[1:] != (4, 4) or len(T_w_c) < 2:
