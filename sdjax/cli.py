@@ -274,6 +274,10 @@ def _eval_pose(args: argparse.Namespace) -> int:
                   gt=args.gt, drives=args.drives, frames=args.frames, out_dir=args.out,
                   show_progress=not args.no_progress, force=args.force)
     print(P.format_table(r["sequences"]))
+    rows = {"prediction": r} | {f"{key} ({b['over']})": b for key, b in r["baselines"].items()}
+    n = len(r["sequences"])
+    print(f"\nThe mean over the {n} sequences, beside" if n > 1 else "\nBeside", "the Mean Odom. baselines:\n")
+    print(P.format_table(rows))
     _write_json(json_out, args.json, r)
     return 0
 

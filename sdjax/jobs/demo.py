@@ -22,8 +22,8 @@ from matplotlib.figure import Figure
 
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs.evaluate import (TrainedRun, eval_depth, eval_pose, pose_headline, save_json, synthetic_drives,
-                                 training_trajectories)
+from sdjax.jobs.evaluate import (MEAN_ODOM, MEAN_ODOM_PAPER, TRAINING_MEAN, TrainedRun, eval_depth, eval_pose,
+                                 mean_odom_baselines, save_json, synthetic_drives, training_trajectories)
 from sdjax.outputs import Outputs
 from sdjax.train import health, train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
@@ -89,17 +89,9 @@ def baselines(config, *, depth_drives: int = 2, depth_frames: int = 24, pose_dri
     gts = [f["depth"] for f in frames]
     constant = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="none",
                                 dynamic=[f["dynamic"] for f in frames])
-    training = training_trajectories(config)
-    out = {"depth": constant}
-    for key, over in (("pose", None), ("pose_paper", training)):
-        pose = {"sequences": {}}
-        for k, drive in enumerate(drives):
-            T_gt = drive.world.T_w_c.astype(np.float64)
-            mean_odom = P.evaluate_pose(T_gt, P.mean_odometry(T_gt, over=over))
-            mean_odom.pop("trajectory")
-            pose["sequences"][f"synthetic_{k + 1}"] = mean_odom
-        out[key] = pose | pose_headline(pose["sequences"])
-    return out
+    runs = {f"synthetic_{k + 1}": (drive.world.T_w_c.astype(np.float64), None) for k, drive in enumerate(drives)}
+    pose = mean_odom_baselines(runs, (TRAINING_MEAN, training_trajectories(config)))
+    return {"depth": constant, "pose": pose[MEAN_ODOM], "pose_paper": pose[MEAN_ODOM_PAPER]}
 
 
 #: What the main job writes in its workdir besides the training run's files.

@@ -28,6 +28,7 @@ from sdjax.data.io import read_image, read_labels, resize_image, resize_labels
 from sdjax.data import trajectory
 from sdjax.data.kitti import GT_KINDS, KittiOdometry, KittiRaw, export_gt_depths, read_split
 from sdjax.data.synthetic.dataset import SplitSpec, SyntheticDrive, make_split
+from sdjax.data.synthetic.world import load_kitti_poses
 from sdjax.errors import ArgumentError
 from sdjax.outputs import Outputs, claim_file
 from sdjax.evaluation import depth as D
@@ -461,5 +462,47 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
             outputs.record(*(f"{name}{suffix}" for suffix in TRAJECTORY_FILES))
         results["sequences"][name] = r
     results |= pose_headline(results["sequences"])
+    results["baselines"] = mean_odom_baselines(runs, _training_motion(run if pred is None else None, data))
     save_json(json_path, results, outputs=json_out or None)
     return results
+
+
+#: ``eval_pose``'s baselines: each sequence's own mean motion, and the paper's form.
+MEAN_ODOM, MEAN_ODOM_PAPER = "Mean Odom.", "Mean Odom. as the paper's"
+#: What the paper's form averages on the synthetic world.
+TRAINING_MEAN = "the training drives' mean"
+
+
+def _training_motion(run: TrainedRun | None, data: str):
+    """What the paper's Mean Odom. averages for ``eval_pose``'s sequences, and what to call
+    it: the run's synthetic training drives (a run trained on the synthetic world, scored
+    on it), KITTI 00-08's ground truth (the package's pose files, camera 0: its motion
+    differs from camera 2's by the 6 cm lever arm, millimetres a frame) for KITTI's
+    sequences; None for a trajectory file or a run scored on a world it did not train on."""
+    if run is None:
+        return None
+    if data == "kitti":
+        return "KITTI 00-08's mean", [load_kitti_poses(f"{i:02d}") for i in range(9)]
+    if run.config.data.source == "synthetic":
+        return TRAINING_MEAN, training_trajectories(run.config)
+    return None
+
+
+def mean_odom_baselines(runs: dict[str, tuple], training=None) -> dict[str, dict]:
+    """"Mean Odom." scored on ``runs`` (``name -> (T_gt, pairs)``, as ``eval_pose`` gathers
+    them; only ``T_gt`` is read): ``{MEAN_ODOM: ..., MEAN_ODOM_PAPER: ...}``, each
+    ``{"over": what the mean is of, "sequences": {name: evaluate_pose's dict}}`` and the
+    headline means. The first moves every pair by the sequence's own mean motion, the
+    paper's by the mean motion of ``training`` (``(label, trajectories)``; left out where
+    None)."""
+    forms = {MEAN_ODOM: ("each sequence's own mean", None)}
+    if training is not None:
+        forms[MEAN_ODOM_PAPER] = training
+    out = {}
+    for key, (label, over) in forms.items():
+        seqs = {}
+        for name, (T_gt, _) in runs.items():
+            seqs[name] = P.evaluate_pose(T_gt, P.mean_odometry(T_gt, over=over))
+            seqs[name].pop("trajectory")
+        out[key] = {"over": label, "sequences": seqs} | pose_headline(seqs)
+    return out

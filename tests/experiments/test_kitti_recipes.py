@@ -83,3 +83,14 @@ def test_kitti_odom_recipe(kitti_root, tmp_path):
     for key in ("ate_5_mean", "ate_3_mean", "ate_rmse"):
         assert p[key] == pytest.approx(want[key], rel=1e-6), key
     assert (tmp_path / "traj" / "03_pred.txt").is_file()
+    # Mean Odom. beside it: the sequence's own mean motion, and the paper's, KITTI 00-08's
+    # (the package's real poses, whatever this export's trajectory is).
+    from sdjax.data.synthetic.world import load_kitti_poses
+    from sdjax.evaluation import mean_odometry
+
+    T_gt = odo.trajectory("3", "l")
+    paper = evaluate_pose(T_gt, mean_odometry(T_gt, over=[load_kitti_poses(f"{i:02d}") for i in range(9)]))
+    assert p["baselines"]["Mean Odom. as the paper's"]["over"] == "KITTI 00-08's mean"
+    assert p["baselines"]["Mean Odom. as the paper's"]["ate_5_mean"] == pytest.approx(paper["ate_5_mean"], rel=1e-9)
+    assert p["baselines"]["Mean Odom."]["ate_5_mean"] == pytest.approx(
+        evaluate_pose(T_gt, mean_odometry(T_gt))["ate_5_mean"], rel=1e-9)

@@ -11,7 +11,7 @@ import pytest
 from sdjax.cli import main
 from sdjax.data.synthetic.dataset import SplitSpec, make_split
 from sdjax.data.trajectory import write_kitti
-from sdjax.train import Checkpoints, create
+from sdjax.train import Checkpoints, create, load_trained
 from tests.train.tiny import LEARNED as CONFIG
 from tests.train.tiny import TINY
 
@@ -192,6 +192,18 @@ def test_eval_depth_and_pose_on_synthetic(trained, tmp_path, capsys):
     assert np.isfinite(p["ate_5_mean"]) and p["ate_5_mean"] > 0
     assert (tmp_path / "traj" / "synthetic_1_trajectory.png").is_file()
     assert len((tmp_path / "traj" / "synthetic_1_pred.txt").read_text().splitlines()) == 20
+    # Beside it, Mean Odom. in both forms: the drive's own mean motion, and the paper's (the
+    # run's training drives' mean), as the main job's baselines score them.
+    from sdjax.jobs.demo import baselines
+
+    base = baselines(load_trained(trained)[2], depth_drives=1, depth_frames=3, pose_drives=1, pose_frames=20)
+    own, paper = p["baselines"]["Mean Odom."], p["baselines"]["Mean Odom. as the paper's"]
+    assert own["ate_5_mean"] == pytest.approx(base["pose"]["ate_5_mean"])
+    assert paper["ate_5_mean"] == pytest.approx(base["pose_paper"]["ate_5_mean"])
+    assert paper["over"] == "the training drives' mean"
+    out = capsys.readouterr().out
+    assert "Beside the Mean Odom. baselines:" in out
+    assert f"| Mean Odom. as the paper's (the training drives' mean) | {paper['ate_5_mean']:.4f}" in out
 
 
 def test_eval_precomputed_predictions(tmp_path, capsys):
@@ -218,6 +230,8 @@ def test_eval_precomputed_predictions(tmp_path, capsys):
                  str(tmp_path / "p.json")]) == 0
     p = json.loads((tmp_path / "p.json").read_text())
     assert p["ate_5_mean"] == pytest.approx(0, abs=1e-6) and p["ate_rmse"] == pytest.approx(0, abs=1e-5)
+    # A trajectory file has no training set: only the sequence's own Mean Odom.
+    assert list(p["baselines"]) == ["Mean Odom."] and p["baselines"]["Mean Odom."]["ate_5_mean"] > 0.001
     write_kitti(tmp_path / "short.txt", T[:100])
     err = _usage_error(["eval", "pose", "--pred", str(tmp_path / "short.txt"), "--gt", str(tmp_path / "gt.txt")], capsys)
     assert "has 100 poses but --gt" in err and "has 120" in err
@@ -248,7 +262,6 @@ def test_predict_poses_writes_the_trajectory_that_eval_pose_scores(trained, sequ
     from sdjax.data.io import read_image
     from sdjax.evaluation import evaluate_pose
     from sdjax.models import predict_pair_poses
-    from sdjax.train import load_trained
 
     folder, T_gt = sequence
     out = tmp_path / "pred"
