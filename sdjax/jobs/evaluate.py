@@ -362,10 +362,16 @@ def _kitti_poses(run: TrainedRun, *, root, sequences, show_progress, **_) -> dic
     for seq in sequences:
         folder = str(seq)
         frames_on_disk = sorted(odo.frames(folder, "l"))
-        T_gt = odo.trajectory(folder, "l")  # camera 2, whose images the network sees
-        if len(frames_on_disk) != len(T_gt):
-            raise ArgumentError(f"sequence {int(seq):02d} under {{root}}: {len(frames_on_disk)} images but "
-                                f"{len(T_gt)} poses", root=root)
+        T_all = odo.trajectory(folder, "l")  # camera 2, whose images the network sees
+        if not frames_on_disk:
+            raise ArgumentError(f"sequence {int(seq):02d} under {{root}}: no camera-2 images", root=root)
+        first, last = frames_on_disk[0], frames_on_disk[-1]
+        # A cut of a sequence (its images a run of consecutive frames) is scored on those.
+        if frames_on_disk != list(range(first, last + 1)) or last >= len(T_all):
+            raise ArgumentError(f"sequence {int(seq):02d} under {{root}}: {len(frames_on_disk)} images (frames "
+                                f"{first}-{last}) for {len(T_all)} poses; scoring needs the images of consecutive "
+                                "frames that all have a pose", root=root)
+        T_gt = T_all[first:last + 1]
         images = LazyFrames([odo.image_path(folder, f, "l") for f in frames_on_disk], config.height, config.width)
         bar = tqdm(total=len(images) - 2, desc=f"predict poses {int(seq):02d}", unit="frame",
                    disable=not show_progress)

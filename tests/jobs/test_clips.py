@@ -100,3 +100,35 @@ def test_the_real_clips(tmp_path):
     for clip in (raw, odo):
         constant = C.constant_depth(clip, C.ground_truth(clip, tmp_path / f"{clip.name}.npz"))
         assert 0.25 < constant["abs_rel"] < 0.7
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason=f"no real KITTI clips at {REAL} (../shared is absent)")
+def test_eval_pose_scores_the_real_cut_of_04_as_the_clip_benchmark_does():
+    from sdjax.jobs.evaluate import TrainedRun, eval_pose
+
+    model, params = build_model(MAP_FREE)
+    run = TrainedRun(Path("untrained"), model, params, MAP_FREE, 0)
+    # 51 images of sequence 04's 271 posed frames: scored on their own poses.
+    r = eval_pose(run, data="kitti", root=REAL / "odometry", sequences=[4], show_progress=False)
+    want = C.score_pose(model, params, C.real_clips(REAL)["odometry_04"], size=SIZE)
+    assert r["sequences"]["04"]["frames"] == 51
+    assert r["sequences"]["04"]["ate_5_mean"] == pytest.approx(want["ate_5_mean"], rel=1e-9)
+    own = r["baselines"]["Mean Odom."]["sequences"]["04"]["ate_5_mean"]
+    assert own == pytest.approx(C.mean_odometry(C.real_clips(REAL)["odometry_04"])["ate_5_mean"], rel=1e-9)
+
+
+def test_eval_pose_refuses_a_sequence_with_a_gap_in_its_images(world, tmp_path):
+    import shutil
+
+    from sdjax.errors import ArgumentError
+    from sdjax.jobs.evaluate import TrainedRun, eval_pose
+
+    root = tmp_path / "kitti"
+    shutil.copytree(world["out"], root)
+    seq = world["odo"].folder
+    (root / "sequences" / f"{int(seq):02d}" / "image_2" / "000003.png").unlink()
+    model, params = build_model(MAP_FREE)
+    with pytest.raises(ArgumentError, match=r"6 images \(frames 0-6\) for 7 poses; scoring needs the images of "
+                                            r"consecutive frames that all have a pose"):
+        eval_pose(TrainedRun(Path("untrained"), model, params, MAP_FREE, 0), data="kitti", root=root,
+                  sequences=[int(seq)], show_progress=False)
