@@ -27,7 +27,7 @@ import numpy as np
 
 from sdjax import hostmem, jobs
 from sdjax.config import load_config
-from sdjax.jobs.demo import baselines
+from sdjax.jobs.demo import PAPER_MEAN_ODOM, baselines
 from sdjax.train import Interrupted
 
 #: Columns: (header, source file, key path, lower is better).
@@ -105,17 +105,17 @@ def table(rows: dict[int, dict], base: dict) -> tuple[str, dict]:
     """The markdown table and its numbers."""
     values = {name: [_get(r[source], path) for r in rows.values()] for name, source, path, _ in COLUMNS}
 
-    def against(source_of):
-        baseline = {name: _get(base[source_of(source)], path) if source_of(source) in base else float("nan")
+    def against(suffix):  # the baseline of each column in base[source + suffix] (nan where absent)
+        baseline = {name: _get(base[source + suffix], path) if source + suffix in base else float("nan")
                     for name, source, path, _ in COLUMNS}
         beats = {name: sum((v < baseline[name]) if lower else (v > baseline[name]) for v in values[name])
                  for name, _, _, lower in COLUMNS}
         return baseline, beats
 
-    baseline, beats = against(lambda source: source)
+    baseline, beats = against("")
     numbers = {"values": values, "baseline": baseline, "beats": beats, "seeds": list(rows)}
     if "pose_paper" in base:  # the paper's Mean Odom. (the training drives' mean motion); no depth
-        numbers["baseline_paper"], numbers["beats_paper"] = against(lambda source: f"{source}_paper")
+        numbers["baseline_paper"], numbers["beats_paper"] = against("_paper")
     return render(numbers), numbers
 
 
@@ -148,7 +148,7 @@ def render(numbers: dict) -> str:
     lines.append(row("seeds better than the baseline", count(numbers["baseline"], numbers["beats"])))
     if "baseline_paper" in numbers:  # the paper's Mean Odom.: pose columns only
         pose = [source == "pose" for _, source, _, _ in COLUMNS]
-        lines.append(row("Mean Odom. as the paper's (the training drives' mean)",
+        lines.append(row(PAPER_MEAN_ODOM,
                          (cell(numbers["baseline_paper"][n]) if p else "—" for n, p in zip(names, pose))))
         lines.append(row("seeds better than it", (c if p else "—" for c, p in
                                                   zip(count(numbers["baseline_paper"], numbers["beats_paper"]), pose))))

@@ -146,13 +146,13 @@ def report_tables(depth: dict, pose: dict, base: dict) -> dict[str, str]:
         tables["per class"] = D.format_table(dict(sorted(depth["per_class"].items(),
                                                          key=lambda kv: -kv[1]["pixels"])[:8]))
     # The paper's form of Mean Odom. where baselines.json has it.
-    paper = base.get("pose_paper")
+    has_paper = "pose_paper" in base
     if len(pose["sequences"]) == 1:
-        paper = {PAPER_MEAN_ODOM: paper} if paper else {}
+        paper = {PAPER_MEAN_ODOM: base["pose_paper"]} if has_paper else {}
         tables["pose"] = P.format_table({"sdjax": next(iter(pose["sequences"].values())),
                                          "Mean Odom. (baseline)": mean_odom} | paper)
     else:
-        paper = {f"{PAPER_MEAN_ODOM}, mean": paper} if paper else {}
+        paper = {f"{PAPER_MEAN_ODOM}, mean": base["pose_paper"]} if has_paper else {}
         rows = {}
         for name, seq in pose["sequences"].items():
             rows |= {f"sdjax, {name}": seq, f"Mean Odom., {name}": mean_odom["sequences"][name]}
@@ -161,7 +161,7 @@ def report_tables(depth: dict, pose: dict, base: dict) -> dict[str, str]:
 
 
 #: The report's row of the paper's Mean Odom. (``baselines``' ``"pose_paper"``).
-PAPER_MEAN_ODOM = "Mean Odom. as the paper's (the training drives' mean)"
+PAPER_MEAN_ODOM = f"{MEAN_ODOM_PAPER} ({TRAINING_MEAN})"
 
 
 def _follows(drive) -> str:
