@@ -7,7 +7,8 @@ at the true geometry?
 For each of ``--drives`` held-out drives (the "val" split: worlds no test or training run
 uses), ``--snippets`` snippets of 64 x 208 frames with their true depth (the sky at the
 network's 100 m ceiling) and pose, every probe of ``sdjax.losses.landscape`` (depth scaled,
-everything far or near, no motion, velocity errors on each pose axis) is scored by every
+everything far or near, the depth range narrowed or widened, the depth blurred, no motion,
+velocity errors on each pose axis) is scored by every
 term, averaged over the drive's snippets. Printed: per probe and term, on how many drives
 the probe is *not above* the truth (0 everywhere is what a loss needs), then each such
 case with its values. ``L_road`` and the smoothness term do not see the pose and are not

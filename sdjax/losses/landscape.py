@@ -3,8 +3,10 @@
 A loss is right only if its minimum is the truth. ``probes`` perturbs a batch's true depth
 and pose the ways a network errs: the depth scaled (the scale is free in monocular
 training, so a term that changes with it prefers a size of the scene), every depth at one
-far or one near plane, the identity warp (no motion), and a velocity error along each of
-the six pose axes, at two sizes. ``landscape`` evaluates every term of ``objective`` at
+far or one near plane, the depth range compressed or stretched about each frame's median
+and the depth map blurred (a trained network's depth is both: its range narrower than the
+truth's, its edges smeared), the identity warp (no motion), and a velocity error along each
+of the six pose axes, at two sizes. ``landscape`` evaluates every term of ``objective`` at
 each probe. The landscape tests (``tests/losses/test_landscape.py``) and
 ``experiments/landscapes.py`` (many drives, each judged on its own) read them.
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import functools
 
+import cv2
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -33,6 +36,25 @@ SMALL = {"t": 0.05, "r": 0.003}
 #: The uniform planes: the depth network's ceiling (everything far) and a plane nearer than
 #: almost every street surface (the camera is 1.65 m above the road).
 FAR_M, NEAR_M = 100.0, 2.0
+#: Exponents of the depth range about each frame's median, ``m (D / m)^g``: 0.7 is about
+#: what the main job's networks predict on KITTI's motion (their p95/p5 depth ratio 3.7-4.7
+#: on the held-out drives, the truth's 6.4: exponents 0.70-0.83), 1.3 the other way.
+RANGES = (0.7, 1.3)
+#: Standard deviation (pixels) of the Gaussian blur of log depth in "depth blurred".
+BLUR_PX = 2.0
+
+
+def _depth_range(D: np.ndarray, g: float) -> np.ndarray:
+    """``m (D / m)^g`` for each frame's median ``m``, in the network's range ``[0.1, FAR_M]``."""
+    m = np.median(D, axis=(-2, -1), keepdims=True)
+    return np.clip(m * (D / m) ** g, 0.1, FAR_M).astype(D.dtype)
+
+
+def _blurred(D: np.ndarray, sigma: float) -> np.ndarray:
+    """Each ``[H, W]`` depth map's log blurred by a Gaussian of ``sigma`` pixels (border reflected)."""
+    flat = np.log(D.reshape(-1, *D.shape[-2:]).astype(np.float32))
+    out = np.stack([cv2.GaussianBlur(d, (0, 0), sigma, borderType=cv2.BORDER_REFLECT) for d in flat])
+    return np.exp(out).reshape(D.shape).astype(D.dtype)
 
 
 def true_geometry(snippets) -> dict[str, np.ndarray]:
@@ -60,14 +82,19 @@ def probes(depths: ArrayLike, T_src_tgt: ArrayLike) -> dict[str, tuple[jax.Array
     """``name -> (depths, T_src_tgt)``: the truth and its perturbations, each the inputs'
     shapes (``depths [..., 3, H, W]``, ``T_src_tgt [..., 2, 4, 4]``). Names: ``truth``,
     ``depth xK`` for K in ``SCALES``, ``everything far`` / ``everything near`` (every
-    depth at ``FAR_M`` / ``NEAR_M``), ``identity warp``, and ``<axis> <+|-><large|small>``
-    for every axis of ``AXES``."""
+    depth at ``FAR_M`` / ``NEAR_M``), ``depth range ^G`` for G in ``RANGES``, ``depth
+    blurred`` (``BLUR_PX``), ``identity warp``, and ``<axis> <+|-><large|small>`` for every
+    axis of ``AXES``."""
     D, T = jnp.asarray(depths), jnp.asarray(T_src_tgt)
     out = {"truth": (D, T)}
     for k in SCALES:
         out[f"depth x{k}"] = (D * k, T)
     out["everything far"] = (jnp.full_like(D, FAR_M), T)
     out["everything near"] = (jnp.full_like(D, NEAR_M), T)
+    host = np.asarray(D)
+    for g in RANGES:
+        out[f"depth range ^{g}"] = (jnp.asarray(_depth_range(host, g)), T)
+    out["depth blurred"] = (jnp.asarray(_blurred(host, BLUR_PX)), T)
     out["identity warp"] = (D, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), T.shape))
     for size_name, sizes in (("large", LARGE), ("small", SMALL)):
         for i, axis in enumerate(AXES):

@@ -12,8 +12,9 @@ landscapes = load_script("landscapes")
 def test_every_drive_and_probe_is_judged(tmp_path, capsys):
     landscapes.main(["--drives", "2", "--snippets", "1", "--frames", "3", "--no-progress", "--json", str(tmp_path / "l.json")])
     out = json.loads((tmp_path / "l.json").read_text())
-    assert len(out["per_drive"]) == 2 and len(out["counts"]) == 35  # every probe but the truth
-    assert {"everything near", "everything far", "identity warp", "tz +small", "depth x0.05"} <= out["counts"].keys()
+    assert len(out["per_drive"]) == 2 and len(out["counts"]) == 38  # every probe but the truth
+    assert {"everything near", "everything far", "identity warp", "tz +small", "depth x0.05", "depth range ^0.7",
+            "depth blurred"} <= out["counts"].keys()
     # L_img: no probe at or below the truth on either drive (one snippet each; the total can
     # fall below it at a 5 cm/frame speed error on one snippet: not on any of 24 drives of
     # three snippets, experiments/landscapes.py's default).

@@ -3,7 +3,8 @@
 A loss is right only if its minimum is the truth. On snippets of the synthetic world
 with KITTI-like small flows (64 x 208, 1 m per frame, median flow 4 px; static streets,
 label noise 0.5 as in training), with ground-truth depth and pose, each term is evaluated
-along a depth-scale sweep (0.05x ... 20x and "everything at 100 m") and along each of the
+along a depth-scale sweep (0.05x ... 20x and "everything at 100 m"), at the depth range
+compressed and stretched about each frame's median and the depth blurred, and along each of the
 six pose axes (the same velocity error on both adjacent pairs, at sizes a pose net really
 errs by), averaged over four snippets. The analytic scene of the other loss tests has
 large flows and missed what these find (the paper's minimum over sources in ``L_ss``, the
@@ -23,7 +24,7 @@ import pytest
 from sdjax import losses as L
 from sdjax.data.synthetic.dataset import SyntheticDrive
 from sdjax.losses import landscape as LS
-from sdjax.losses.landscape import AXES, SCALES
+from sdjax.losses.landscape import AXES, RANGES, SCALES
 
 H, W = 64, 208
 
@@ -51,12 +52,14 @@ def _above_truth(values, term, names):
     return {n: values[n][term] for n in names if not values[n][term] > truth}
 
 
-def _names(*, depth=True, far=True, large=True, small=True, skip=()):
+def _names(*, depth=True, far=True, shape=True, large=True, small=True, skip=()):
     names = []
     if depth:
         names += [f"depth x{k}" for k in SCALES]
     if far:
         names.append("everything far")
+    if shape:
+        names += [f"depth range ^{g}" for g in RANGES] + ["depth blurred"]
     for size, on in (("large", large), ("small", small)):
         if on:
             names += [f"{a} {sgn}{size}" for a in AXES for sgn in "+-" if a not in skip]
@@ -100,10 +103,14 @@ def test_road_and_smoothness_do_not_depend_on_scale_or_pose():
     values = landscape()
     for term in ("road", "smooth"):
         truth = values["truth"][term]
-        for n in _names(far=False):
+        for n in _names(far=False, shape=False):
             np.testing.assert_allclose(values[n][term], truth, rtol=1e-4, atol=1e-7, err_msg=f"{term} at {n}")
-    # Both are regularisers: a constant depth map satisfies them at least as well.
+    # Both are regularisers: a constant depth map satisfies them at least as well, and the
+    # smoothness prefers a narrower or blurred depth (its weight keeps it out of the total's way:
+    # test_photometric_and_total_are_lowest_at_the_truth_everywhere).
     assert values["everything far"]["smooth"] <= values["truth"]["smooth"]
+    assert values["depth range ^0.7"]["smooth"] < values["truth"]["smooth"] < values["depth range ^1.3"]["smooth"]
+    assert values["depth blurred"]["smooth"] < values["truth"]["smooth"]
     assert values["truth"]["road_exact"] == 0.0
 
 
@@ -165,3 +172,18 @@ def test_without_the_auto_mask_gate_every_term_but_l_ss_stays_lowest_at_the_trut
         assert _above_truth(values, term, _names()) == {}, term
     assert _above_truth(values, "ss", _names(small=False)) == {}
     assert min(values[f"tz {s}small"]["ss"] for s in "+-") > 0.99 * values["truth"]["ss"]
+
+
+def test_the_shape_probes_keep_each_frames_median_and_change_its_range():
+    rng = np.random.default_rng(0)
+    D = rng.uniform(2.0, 60.0, (2, 3, 16, 20)).astype(np.float32)
+    D[1, 2] = 7.0  # a constant frame
+    named = LS.probes(D, np.broadcast_to(np.eye(4, dtype=np.float32), (2, 2, 4, 4)))
+    spread = lambda d: np.percentile(d, 95, axis=(-2, -1)) / np.percentile(d, 5, axis=(-2, -1))  # noqa: E731
+    for g in RANGES:
+        R = np.asarray(named[f"depth range ^{g}"][0])
+        np.testing.assert_allclose(np.median(R, axis=(-2, -1)), np.median(D, axis=(-2, -1)), rtol=1e-5)
+        np.testing.assert_allclose(spread(R), spread(D) ** g, rtol=0.05)
+    blurred = np.asarray(named["depth blurred"][0])
+    np.testing.assert_allclose(blurred[1, 2], 7.0, rtol=1e-5)
+    assert np.all(spread(blurred)[spread(D) > 1.01] < spread(D)[spread(D) > 1.01])
