@@ -8,6 +8,7 @@ import pytest
 
 from sdjax import cli
 from sdjax.config import load_config
+from sdjax.jobs.demo import PAPER_MEAN_ODOM
 from tests.train.tiny import TINY, program
 
 
@@ -73,3 +74,4 @@ def test_main_job_writes_the_report(tmp_path):
     base = json.loads((tmp_path / "baselines.json").read_text())  # and the baselines' numbers are kept too
     assert f"| constant depth (baseline) | {base['depth']['abs_rel']:.3f} |" in text
     assert f"| Mean Odom. (baseline) | {base['pose']['ate_5_mean']:.4f}" in text
+    assert f"| {PAPER_MEAN_ODOM} | {base['pose_paper']['ate_5_mean']:.4f}" in text

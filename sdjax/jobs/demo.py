@@ -119,16 +119,15 @@ def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
                      show_progress=show_progress)
     base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_drives=pose_drives,
                      pose_frames=pose_frames, run=run)
-    constant, mean_odom = base["depth"], base["pose"]
+    constant = base["depth"]
     save_json(workdir / "baselines.json", base)
     rows = [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines() if line.strip()]
     curve = _loss_curve(rows, figures / "loss.png")
     warned = health(rows, after=config.loss.automask_warmup)
     gain = 1 - depth["abs_rel"] / constant["abs_rel"]
     follows = [_follows(d) for d, _ in run.test_drives(drives=pose_drives, frames=pose_frames)]
-    (workdir / "report.md").write_text(_render(config, last, train_s, depth, constant, pose, mean_odom, gain,
-                                               depth_drives, depth_frames, pose_frames, curve, workdir, follows,
-                                               warned))
+    (workdir / "report.md").write_text(_render(config, last, train_s, depth, base, pose, gain, depth_drives,
+                                               depth_frames, pose_frames, curve, workdir, follows, warned))
     return workdir / "report.md"
 
 
@@ -173,7 +172,7 @@ def _follows(drive) -> str:
     return f"a {trajectory} path"
 
 
-def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth_drives, depth_frames, pose_frames,
+def _render(config, last, train_s, depth, base, pose, gain, depth_drives, depth_frames, pose_frames,
             curve, workdir, follows, warned) -> str:
     rel = lambda p: Path(p).resolve().relative_to(workdir.resolve()).as_posix()  # noqa: E731
     if len(follows) == 1:
@@ -181,7 +180,8 @@ def _render(config, last, train_s, depth, constant, pose, mean_odom, gain, depth
     else:
         drives = (f"{len(follows)} held-out drives of {pose_frames} frames ("
                   + "; ".join(f"synthetic_{k + 1}: {f}" for k, f in enumerate(follows)) + ")")
-    tables = report_tables(depth, pose, {"depth": constant, "pose": mean_odom})
+    tables = report_tables(depth, pose, base)  # with the paper's Mean Odom. row
+    constant = base["depth"]
     lines = [
         "# sdjax: training and evaluation on the synthetic world", "",
         f"Config: {config.height}x{config.width}, batch {config.batch_size}, {config.steps} steps, lr {config.lr}, "
