@@ -353,6 +353,12 @@ def _synthetic_poses(run: TrainedRun, *, drives, frames, show_progress, **_) -> 
     return runs
 
 
+def _frame_list(frames: list[int], most: int = 5) -> str:
+    """``[3, 4, 9]`` -> ``"3, 4, 9"``; more than ``most`` end with ``"... (N in all)"``."""
+    shown = ", ".join(str(f) for f in frames[:most])
+    return shown + (f", ... ({len(frames)} in all)" if len(frames) > most else "")
+
+
 def _kitti_poses(run: TrainedRun, *, root, sequences, show_progress, **_) -> dict:
     model, params, config = run.model, run.params, run.config
     if not root:
@@ -367,10 +373,13 @@ def _kitti_poses(run: TrainedRun, *, root, sequences, show_progress, **_) -> dic
             raise ArgumentError(f"sequence {int(seq):02d} under {{root}}: no camera-2 images", root=root)
         first, last = frames_on_disk[0], frames_on_disk[-1]
         # A cut of a sequence (its images a run of consecutive frames) is scored on those.
-        if frames_on_disk != list(range(first, last + 1)) or last >= len(T_all):
+        missing = sorted(set(range(first, last + 1)) - set(frames_on_disk))
+        if missing or last >= len(T_all):
+            why = (f"frame{'s' if len(missing) > 1 else ''} {_frame_list(missing)} missing" if missing
+                   else f"frames {len(T_all)}-{last} have no pose")
             raise ArgumentError(f"sequence {int(seq):02d} under {{root}}: {len(frames_on_disk)} images (frames "
-                                f"{first}-{last}) for {len(T_all)} poses; scoring needs the images of consecutive "
-                                "frames that all have a pose", root=root)
+                                f"{first}-{last}) for {len(T_all)} poses ({why}); scoring needs the images of "
+                                "consecutive frames that all have a pose", root=root)
         T_gt = T_all[first:last + 1]
         images = LazyFrames([odo.image_path(folder, f, "l") for f in frames_on_disk], config.height, config.width)
         bar = tqdm(total=len(images) - 2, desc=f"predict poses {int(seq):02d}", unit="frame",

@@ -128,7 +128,14 @@ def test_eval_pose_refuses_a_sequence_with_a_gap_in_its_images(world, tmp_path):
     seq = world["odo"].folder
     (root / "sequences" / f"{int(seq):02d}" / "image_2" / "000003.png").unlink()
     model, params = build_model(MAP_FREE)
-    with pytest.raises(ArgumentError, match=r"6 images \(frames 0-6\) for 7 poses; scoring needs the images of "
-                                            r"consecutive frames that all have a pose"):
-        eval_pose(TrainedRun(Path("untrained"), model, params, MAP_FREE, 0), data="kitti", root=root,
-                  sequences=[int(seq)], show_progress=False)
+    run = TrainedRun(Path("untrained"), model, params, MAP_FREE, 0)
+    with pytest.raises(ArgumentError, match=r"6 images \(frames 0-6\) for 7 poses \(frame 3 missing\); scoring needs "
+                                            r"the images of consecutive frames that all have a pose"):
+        eval_pose(run, data="kitti", root=root, sequences=[int(seq)], show_progress=False)
+    # Images past the last pose: the frames without one are named.
+    poses = root / "poses" / f"{int(seq):02d}.txt"
+    poses.write_text("\n".join(poses.read_text().splitlines()[:4]) + "\n")
+    (root / "sequences" / f"{int(seq):02d}" / "image_2" / "000003.png").write_bytes(
+        (root / "sequences" / f"{int(seq):02d}" / "image_2" / "000002.png").read_bytes())
+    with pytest.raises(ArgumentError, match=r"7 images \(frames 0-6\) for 4 poses \(frames 4-6 have no pose\)"):
+        eval_pose(run, data="kitti", root=root, sequences=[int(seq)], show_progress=False)
