@@ -7,7 +7,8 @@ centres) to the input resolution and every warp-based term (``L_img``, ``L_ss``,
 scale's own resolution against the image resized to it and weighted by ``1 / 2^s``; the
 total is the mean over scales. (The paper, in TensorFlow after SfMLearner, does not say
 how it handles scales; SfMLearner computed each scale at its own resolution, Monodepth2
-showed that upsampling removes texture-copy artefacts.)
+showed that upsampling removes texture-copy artefacts.) ``config.scales`` keeps the
+finest few of the scales given (all by default).
 
 Batch it with ``jax.vmap(functools.partial(objective, config=config))``.
 """
@@ -104,6 +105,11 @@ class ObjectiveConfig:
     road_classes: tuple[int, ...] = (sem.ROAD, sem.SIDEWALK)
     # Number of semantic classes (one-hot width of the warped labels for the exact L_ss).
     num_classes: int = sem.NUM_CLASSES
+    # How many of the given depth scales, finest first, the loss is computed at (the paper
+    # does not say; Monodepth2 and sdjax's default: all four of the decoder's). At the main
+    # job's size the finest alone trains better depth in less time per step, the pose not
+    # (docs/results.md, "One loss scale").
+    scales: int = 4
 
     def __post_init__(self):
         unknown = [t for t in self.terms if t not in TERMS]
@@ -129,6 +135,8 @@ class ObjectiveConfig:
                               ("point_error", POINT_ERRORS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ObjectiveConfig.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        if isinstance(self.scales, bool) or not isinstance(self.scales, int) or self.scales < 1:
+            raise ValueError(f"ObjectiveConfig.scales: must be a whole number of scales >= 1, got {self.scales!r}")
         if self.automask_warmup < 0:
             raise ValueError(f"ObjectiveConfig.automask_warmup: must be >= 0 steps, got {self.automask_warmup}")
         for name in ("w_img", "w_ss", "w_3d", "w_road", "w_smooth", "noise_scale"):
@@ -191,7 +199,8 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
     Args:
       images: ``[3, H, W, 3]`` frames ``t-1, t, t+1`` in [0, 1].
       depths: ``[3, H, W]`` depth of the three frames, or a sequence of such arrays, one
-        per decoder scale (finest first, ``[3, h_s, w_s]``).
+        per decoder scale (finest first, ``[3, h_s, w_s]``); the first ``config.scales``
+        are used.
       T_src_tgt: ``[2, 4, 4]`` target-to-source transforms for the sources ``t-1, t+1``.
       semantics: ``[3, H, W]`` integer labels (Cityscapes trainIds, 255 ignore).
       K: ``[3, 3]`` intrinsics at ``H x W``.
@@ -211,7 +220,7 @@ def objective(images: ArrayLike, depths: ArrayLike | Sequence[ArrayLike], T_src_
     images = c.floating("images", images, "3 H W 3")
     if not isinstance(depths, Sequence):
         depths = (depths,)
-    depths = [c.floating(f"depths[{s}]", d, "3 _ _", like=images) for s, d in enumerate(depths)]
+    depths = [c.floating(f"depths[{s}]", d, "3 _ _", like=images) for s, d in enumerate(depths)][:config.scales]
     T_src_tgt = c.floating("T_src_tgt", T_src_tgt, "2 4 4", like=images)
     semantics = c.integer("semantics", semantics, "3 H W")
     K = c.floating("K", K, "3 3", like=images)

@@ -80,6 +80,15 @@ def test_multiscale_depths_are_upsampled_and_averaged():
         np.testing.assert_allclose(terms[name], np.mean([t[name] for t in single]), rtol=1e-5)
     # ... except smoothness, computed at each scale's own size and weighted by 1/2^s.
     np.testing.assert_allclose(terms["smooth"], np.mean([t["smooth"] / 2**k for k, t in enumerate(single)]), rtol=1e-5)
+    # config.scales keeps the finest few: the same as handing those alone.
+    for n in (1, 2):
+        kept = jax.jit(lambda d: L.objective(s.images, d, T, s.semantics, s.K, config=L.ObjectiveConfig(scales=n)))
+        first = jax.jit(lambda d: L.objective(s.images, d, T, s.semantics, s.K))(pyramid[:n])[1]
+        for name, value in kept(pyramid)[1].items():
+            np.testing.assert_allclose(value, first[name], rtol=1e-6, err_msg=f"{name}, {n} scales")
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="ObjectiveConfig.scales: must be a whole number of scales >= 1"):
+            L.ObjectiveConfig(scales=bad)
 
 
 @pytest.mark.parametrize("case,pose", [
