@@ -81,17 +81,38 @@ def run_names(clips, seeds, kinds) -> list[tuple[str, str, str | None, int]]:
     return out
 
 
+def setting(kind, args) -> dict:
+    """What a run's result depends on beyond its name (kept in its results file, so that a
+    finished run is reused only by an invocation that asks for the same)."""
+    out = {"steps": args.sim_steps if kind == "sim" else args.fit_steps, "height": args.height, "width": args.width,
+           "set": list(getattr(args, "set", None) or [])}
+    if kind == "finetune":
+        out["lr"] = args.finetune_lr
+    return out
+
+
+def stale(result: dict, kind, args) -> dict | None:
+    """The setting ``result`` was made with where it differs from what ``args`` asks
+    (``None``: reusable). Results written before settings were kept are judged by step."""
+    want = setting(kind, args)
+    made = result.get("setting", {"steps": result.get("step")})
+    diff = {k: made[k] for k in made if made[k] != want.get(k)}
+    return diff or None
+
+
 def config_for(kind, clip, seed, args, workdir: Path):
     size = [f"height={args.height}", f"width={args.width}", f"seed={seed}"]
+    extra = list(getattr(args, "set", None) or [])
     if kind == "sim":
-        return load_config("synthetic_small", COMMON + size + [f"steps={args.sim_steps}"])
+        return load_config("synthetic_small", COMMON + size + [f"steps={args.sim_steps}"] + extra)
     c = args.clips[clip]
     split = c.write_split(workdir / "splits" / clip / "train_files.txt")
     base = "kitti_eigen" if c.layout == "raw" else "kitti_odom"
     lr = [f"lr={args.finetune_lr}"] if kind == "finetune" else []
     return load_config(base, COMMON + size + lr + [
         f"data.root={c.root}", f"data.layout={c.layout}", f"data.split={split}", f"steps={args.fit_steps}",
-        f"runtime.checkpoint_every={CURVE_EVERY}", f"runtime.keep_checkpoints={args.fit_steps // CURVE_EVERY + 1}"])
+        f"runtime.checkpoint_every={CURVE_EVERY}", f"runtime.keep_checkpoints={args.fit_steps // CURVE_EVERY + 1}",
+        *extra])
 
 
 def score(run_dir: Path, clips: dict, gts: dict, *, curve: bool, figures: Path | None, name: str) -> dict:
@@ -230,6 +251,8 @@ def main(argv=None) -> int:
                    help="run kinds to train and score (default: all; the table shows every finished run)")
     p.add_argument("--publish", metavar="DIR", help="also copy the table, the numbers (real_clips.json) and the "
                    "figures of the first seed's runs into DIR (the README's are in docs/real_clips/)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a config override for every run, sim-to-real and fits (repeatable), e.g. --set loss.scales=1")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
     if argv is None:  # a command, not a test: huge pages for XLA's buffers (sdjax.hostmem), as `sdjax train`
@@ -243,12 +266,23 @@ def main(argv=None) -> int:
         p.error(f"argument --seeds: expected distinct seeds >= 0, got {args.seeds}")
     if not Path(args.data).is_dir():
         p.error(f"argument --data: {args.data}: no such folder (the real KITTI clips, ../shared/data/kitti_real)")
-    t0 = time.perf_counter()
+    try:
+        load_config("synthetic_small", COMMON + args.set)
+    except ValueError as e:
+        p.error(f"argument --set: {e}")
     workdir = Path(args.workdir)
+    args.clips = clips = C.real_clips(args.data)
+    for name, kind, _, _ in run_names(list(clips), args.seeds, args.only):
+        out = workdir / "results" / f"{name}.json"
+        made = out.is_file() and stale(json.loads(out.read_text()), kind, args)
+        if made:
+            p.error(f"--workdir {workdir}: {out.name} is a run of another setting ({made}; this invocation asks "
+                    f"{ {k: v for k, v in setting(kind, args).items() if k in made} }): give another --workdir "
+                    "(nothing was changed)")
+    t0 = time.perf_counter()
     # Every fit runs the same program (only data and seeds differ): compiled once, then cached.
     jax.config.update("jax_compilation_cache_dir", str(workdir / "jax_cache"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    args.clips = clips = C.real_clips(args.data)
     gts = {c: C.ground_truth(clip, workdir / "gt" / f"{c}.npz") for c, clip in clips.items()}
     figures = workdir / "figures"
     baselines = {c: C.constant_depth(clip, gts[c], figure=figures / f"constant_{c}.png") for c, clip in clips.items()}
@@ -267,7 +301,7 @@ def main(argv=None) -> int:
         if kind in args.only:
             r = score(run_dir, clips, gts, curve=kind != "sim", figures=figures if seed == args.seeds[0] else None,
                       name=name)
-            out.write_text(json.dumps(r, indent=2))
+            out.write_text(json.dumps(r | {"setting": setting(kind, args)}, indent=2))
     results = {p.stem: json.loads(p.read_text()) for p in sorted(results_dir.glob("*.json"))}
     text, rows = table(results, baselines, clips, args.seeds, finetune_lr=args.finetune_lr)
     curve_figure(figures / "learning_curve.png", results, baselines, clips, args.seeds)

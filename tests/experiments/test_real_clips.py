@@ -134,3 +134,37 @@ def test_publish_names_a_figure_it_cannot_read(rc, tmp_path):
     (work / "figures" / "constant_a.png").write_bytes(b"not a png")
     with pytest.raises(OSError, match="constant_a.png: not a readable PNG"):
         rc.publish(tmp_path / "docs", work, 0)
+
+
+def test_set_reaches_every_run_and_is_checked(rc, tmp_path, capsys):
+    class Args:
+        height, width, fit_steps, sim_steps, finetune_lr = 32, 104, 200, 200, 1e-4
+        set = ["loss.scales=1"]
+        clips = {"a": type("C", (), {"layout": "odometry", "root": tmp_path,
+                                     "write_split": lambda self, path: path})()}
+    for kind in ("sim", "scratch", "fromsim", "finetune"):
+        assert rc.config_for(kind, "a", 0, Args, tmp_path).loss.scales == 1, kind
+    with pytest.raises(SystemExit) as e:
+        rc.main(["--workdir", str(tmp_path / "w"), "--data", str(tmp_path), "--set", "loss.nope=1"])
+    assert e.value.code == 2 and "argument --set: config override loss.nope" in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()
+
+
+def test_a_finished_run_of_another_setting_is_refused_not_reused(rc, tmp_path, capsys):
+    class Args:
+        height, width, fit_steps, sim_steps, finetune_lr, set = 64, 208, 600, 1200, 1e-4, []
+    made = {"step": 600, "final": {}, "setting": rc.setting("scratch", Args)}
+    assert rc.stale(made, "scratch", Args) is None
+    assert rc.stale({"step": 600}, "scratch", Args) is None  # written before settings were kept: by its step
+    assert rc.stale({"step": 300}, "scratch", Args) == {"steps": 300}
+    Args.set = ["loss.scales=1"]
+    assert rc.stale(made, "scratch", Args) == {"set": []}
+    results = tmp_path / "w" / "results"
+    results.mkdir(parents=True)
+    (results / "fit_drive_0009_scratch_s0.json").write_text(json.dumps(made))
+    with pytest.raises(SystemExit) as e:
+        rc.main(["--workdir", str(tmp_path / "w"), "--data", str(tmp_path), "--seeds", "0", "--only", "scratch",
+                 "--set", "loss.scales=1"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "fit_drive_0009_scratch_s0.json is a run of another setting" in err, err
+    assert "give another --workdir" in err and sorted(p.name for p in (tmp_path / "w").iterdir()) == ["results"]
