@@ -27,6 +27,8 @@ Resumable: each run trains in ``WORKDIR/runs/<name>`` (resuming from its checkpo
 scored once into ``WORKDIR/results/<name>.json``; rerunning the command redoes only what is
 missing, then writes ``WORKDIR/real_clips.md`` / ``.json`` and the figures in
 ``WORKDIR/figures``. ``--only`` limits the run kinds, so a table can be built in stages.
+A finished run is reused only by an invocation of its own setting (steps, size, ``--set``
+overrides, the fine-tune rate); one of another is refused, naming its file.
 """
 
 from __future__ import annotations

@@ -106,9 +106,9 @@ class ObjectiveConfig:
     # Number of semantic classes (one-hot width of the warped labels for the exact L_ss).
     num_classes: int = sem.NUM_CLASSES
     # How many of the given depth scales, finest first, the loss is computed at (the paper
-    # does not say; Monodepth2 and sdjax's default: all four of the decoder's). At the main
-    # job's size the finest alone trains better depth in less time per step, the pose not
-    # (docs/results.md, "One loss scale").
+    # does not say; Monodepth2 and sdjax's default: all four of the decoder's). On the
+    # synthetic world at the main job's size the finest alone trains better depth in less
+    # time per step; on real KITTI frames it is worse (docs/results.md, "One loss scale").
     scales: int = 4
 
     def __post_init__(self):
