@@ -213,10 +213,13 @@ def main() -> None:
     p.add_argument("--no-huge-pages", action="store_true",
                    help="do not restart with glibc's huge-page tunable (sdjax.hostmem)")
     args = p.parse_args()
+    try:
+        cfg = load_config(args.config, [*args.set, f"height={args.height}", f"width={args.width}"])
+    except ValueError as e:
+        p.error(f"--config / --set: {e}")
     if not args.no_huge_pages:
         hostmem.reexec()
     memory = hostmem.status()
-    cfg = load_config(args.config, [*args.set, f"height={args.height}", f"width={args.width}"])
     device = jax.devices()[0]
     peak = args.peak_gflops or (_cpu_peak_gflops() if device.platform == "cpu" else float("nan"))
     rows = [bench(cfg, b, args.steps, args.infer_runs, peak) for b in args.batch]

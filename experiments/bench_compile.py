@@ -97,6 +97,12 @@ def main() -> None:
     if bad:
         p.error(f"--variants {' '.join(bad)}: expected a preset ({', '.join(VARIANTS)}) or XLA flags starting with --")
     sets = [*TINY, *args.set]
+    try:
+        from sdjax.config import load_config
+
+        load_config(args.config, sets)
+    except ValueError as e:
+        p.error(f"--config / --set: {e}")
     if args.child:
         print(json.dumps(measure(args.config, sets, args.steps)))
         return

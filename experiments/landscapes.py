@@ -71,7 +71,10 @@ def main(argv=None) -> None:
     if args.drives < 1 or args.snippets < 1 or args.frames < 3:
         p.error(f"--drives and --snippets: expected at least 1, --frames at least 3; got {args.drives}, "
                 f"{args.snippets}, {args.frames}")
-    config = override(ObjectiveConfig(), args.set) if args.set else ObjectiveConfig()
+    try:
+        config = override(ObjectiveConfig(), args.set) if args.set else ObjectiveConfig()
+    except ValueError as e:
+        p.error(f"argument --set: {e}")
     world = {} if args.cars else {"cars_ahead": 0, "cars_oncoming": 0}
     drives = make_split("val", SplitSpec(args.drives, args.frames, H, W), motion=args.motion, **world)
     t0 = time.perf_counter()

@@ -27,3 +27,8 @@ def test_bad_arguments_are_named(capsys):
     with pytest.raises(SystemExit):
         landscapes.main(["--frames", "2"])
     assert "--frames at least 3" in capsys.readouterr().err
+    for bad, message in ((["--set", "scales=0"], "argument --set: ObjectiveConfig.scales: must be a whole number"),
+                         (["--set", "nope=1"], "argument --set: config override nope: unknown key 'nope'")):
+        with pytest.raises(SystemExit) as e:
+            landscapes.main(["--drives", "1", *bad])
+        assert e.value.code == 2 and message in capsys.readouterr().err
