@@ -97,15 +97,15 @@ def main() -> None:
     if bad:
         p.error(f"--variants {' '.join(bad)}: expected a preset ({', '.join(VARIANTS)}) or XLA flags starting with --")
     sets = [*TINY, *args.set]
+    if args.child:  # the parent checked the config
+        print(json.dumps(measure(args.config, sets, args.steps)))
+        return
     try:
         from sdjax.config import load_config
 
         load_config(args.config, sets)
     except ValueError as e:
         p.error(f"--config / --set: {e}")
-    if args.child:
-        print(json.dumps(measure(args.config, sets, args.steps)))
-        return
     runs: dict[str, list[dict]] = {variant: [] for variant in args.variants}
     for r in range(args.rounds):
         for variant in args.variants:

@@ -87,7 +87,7 @@ def setting(kind, args) -> dict:
     """What a run's result depends on beyond its name (kept in its results file, so that a
     finished run is reused only by an invocation that asks for the same)."""
     out = {"steps": args.sim_steps if kind == "sim" else args.fit_steps, "height": args.height, "width": args.width,
-           "set": list(getattr(args, "set", None) or [])}
+           "set": list(args.set)}
     if kind == "finetune":
         out["lr"] = args.finetune_lr
     return out
@@ -104,7 +104,7 @@ def stale(result: dict, kind, args) -> dict | None:
 
 def config_for(kind, clip, seed, args, workdir: Path):
     size = [f"height={args.height}", f"width={args.width}", f"seed={seed}"]
-    extra = list(getattr(args, "set", None) or [])
+    extra = list(args.set)
     if kind == "sim":
         return load_config("synthetic_small", COMMON + size + [f"steps={args.sim_steps}"] + extra)
     c = args.clips[clip]

@@ -40,7 +40,7 @@ def test_runs_seed_by_seed_fits_then_sim_then_fine_tunes(rc):
 
 def test_the_fine_tuned_fits_start_from_sim_to_real_at_their_own_learning_rate(rc, tmp_path):
     class Args:
-        height, width, fit_steps, sim_steps, finetune_lr = 32, 104, 200, 200, 3e-5
+        height, width, fit_steps, sim_steps, finetune_lr, set = 32, 104, 200, 200, 3e-5, []
         clips = {"a": type("C", (), {"layout": "odometry", "root": tmp_path,
                                      "write_split": lambda self, path: path})()}
     fine = rc.config_for("finetune", "a", 0, Args, tmp_path)
