@@ -109,6 +109,9 @@ RENDER = {
     "seeds-avx512": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds_avx512.json")),
     "seeds-1scale": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds_1scale.json")),
     "kitti-motion-seeds-1scale": lambda: load_script("demo_seeds").render(_json(RESULTS / "kitti_motion_seeds_1scale.json")),
+    "kitti-motion-seeds-offaxis": lambda: load_script("demo_seeds").render(_json(RESULTS / "kitti_motion_seeds_offaxis4.json")),
+    "kitti-motion-seeds-offaxis-1scale": lambda: load_script("demo_seeds").render(
+        _json(RESULTS / "kitti_motion_seeds_offaxis1.json")),
     "real-clips": _real_clips,
     "main-job-depth": lambda: _main_job()["depth"],
     "main-job-moving": lambda: _main_job()["moving objects"],

@@ -100,7 +100,8 @@ class Clip:
 
 def real_clips(kitti_real) -> dict[str, Clip]:
     """The two clips of the real-KITTI folder (``shared/data/kitti_real``, see its README):
-    raw drive 0009 (city, slow) and odometry sequence 04 (a straight road, ~1 m/frame)."""
+    raw drive 0009 (city, ~1.1 m/frame by its OXTS records, not the README's ~10 km/h) and
+    odometry sequence 04 (a straight road, ~1.35 m/frame)."""
     root = Path(kitti_real)
     if not root.is_dir():
         raise DataError(root, "real KITTI folder not found")

@@ -13,6 +13,20 @@ exactly the identity whatever the factor; and the frames enter in [-1, 1] (SfMLe
 input range), not [0, 1]. The measurements: docs/measurements.md, "The pose network's
 outputs".
 
+The off-axis factor (``off_axis_scale``; 1 by default, the three axes alike) multiplies the
+translation's x and y outputs apart from its z, the optical axis. A driving camera moves
+along that axis: across it about a centimetre a frame against a metre forward (KITTI
+odometry 00-10: median 0.4-1.1 cm, 99th percentile 2-11 cm, most on slow turns). From the
+zero head, Adam first moves every head weight by about the
+learning rate whatever its gradient, so the three translation outputs grow alike and the
+first poses are tens of degrees off the axis; a sideways error that the flow of a near
+scene allows then lingers. A factor of 0.03 gives each axis steps of its own size, as the
+rotation factor does the rotation, and leaves the sideways motion reachable (a head output
+of 1 is 3 cm). On KITTI's motion it more than halves the translation's direction error on
+the held-out drives and lowers the real sequence 04 fit's, but the fits to the real city
+clip score worse depth with it (docs/results.md, "The pose net's off-axis factor"). Not in
+the paper.
+
 Direction convention. Frames ``0, 1, 2 = t-1, t, t+1``. The network predicts, for each
 adjacent pair ``(k, k+1)``, the pose vector (``sdjax.geometry.pose_vec_to_mat``) of
 ``T_k_{k+1}``: the transform that maps points from frame ``k+1`` into frame ``k``. The
@@ -46,13 +60,16 @@ class PoseNetConfig:
     # 0.01 both).
     translation_scale: float = 1.0
     rotation_scale: float = 0.01
+    # Factor on the translation's x and y (across the optical axis), relative to
+    # translation_scale: 1.0 (the default) treats the three axes alike.
+    off_axis_scale: float = 1.0
     # Start the head at zero, so the first poses are the identity (SfMLearner: random).
     zero_init: bool = True
     # Feed the frames as ``2 x - 1``, in [-1, 1] (SfMLearner), rather than in [0, 1].
     centred_inputs: bool = True
 
     def __post_init__(self):
-        for name in ("width", "translation_scale", "rotation_scale"):
+        for name in ("width", "translation_scale", "rotation_scale", "off_axis_scale"):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise ValueError(f"PoseNetConfig.{name}: must be positive and finite, got {getattr(self, name)}")
 
@@ -81,6 +98,7 @@ class PoseNet(nnx.Module):
         self.head = nnx.Conv(prev, 6 * self.pairs, (1, 1), rngs=rngs,
                              **({"kernel_init": nnx.initializers.zeros_init()} if config.zero_init else {}))
         self.translation_scale, self.rotation_scale = float(config.translation_scale), float(config.rotation_scale)
+        self.off_axis_scale = float(config.off_axis_scale)
         self.centred_inputs = config.centred_inputs
 
     def __call__(self, frames):
@@ -88,7 +106,8 @@ class PoseNet(nnx.Module):
         for layer in self.layers:
             x = jax.nn.relu(layer(x))
         pose = jnp.mean(self.head(x), axis=(1, 2))
-        scale = jnp.asarray([self.translation_scale] * 3 + [self.rotation_scale] * 3, pose.dtype)
+        t, o = self.translation_scale, self.translation_scale * self.off_axis_scale
+        scale = jnp.asarray([o, o, t] + [self.rotation_scale] * 3, pose.dtype)
         return pose.reshape(-1, self.pairs, 6) * scale
 
 

@@ -126,3 +126,9 @@ def test_pose_head_starts_at_the_identity_and_scales_translation_and_rotation_ap
     np.testing.assert_allclose(a[..., 3:], b[..., 3:], rtol=1e-6)
     with pytest.raises(ValueError, match="translation_scale: must be positive"):
         PoseNetConfig(width=0.25, translation_scale=0.0)
+    off_axis = PoseNet(PoseNetConfig(width=0.25, zero_init=False, off_axis_scale=0.1), rngs=nnx.Rngs(0))
+    c = np.asarray(off_axis(x))
+    np.testing.assert_allclose(c[..., :2], 0.1 * a[..., :2], rtol=1e-5, atol=1e-9)
+    np.testing.assert_array_equal(c[..., 2:], a[..., 2:])
+    with pytest.raises(ValueError, match="off_axis_scale: must be positive"):
+        PoseNetConfig(off_axis_scale=float("nan"))
