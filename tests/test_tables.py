@@ -112,6 +112,8 @@ RENDER = {
     "kitti-motion-seeds-offaxis": lambda: load_script("demo_seeds").render(_json(RESULTS / "kitti_motion_seeds_offaxis4.json")),
     "kitti-motion-seeds-offaxis-1scale": lambda: load_script("demo_seeds").render(
         _json(RESULTS / "kitti_motion_seeds_offaxis1.json")),
+    "kitti-motion-seeds-offaxis-rs03": lambda: load_script("demo_seeds").render(
+        _json(RESULTS / "kitti_motion_seeds_offaxis_rs03.json")),
     "real-clips": _real_clips,
     "main-job-depth": lambda: _main_job()["depth"],
     "main-job-moving": lambda: _main_job()["moving objects"],
