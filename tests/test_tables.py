@@ -114,6 +114,7 @@ RENDER = {
         _json(RESULTS / "kitti_motion_seeds_offaxis1.json")),
     "kitti-motion-seeds-offaxis-rs03": lambda: load_script("demo_seeds").render(
         _json(RESULTS / "kitti_motion_seeds_offaxis_rs03.json")),
+    "seeds-offaxis": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds_offaxis.json")),
     "real-clips": _real_clips,
     "main-job-depth": lambda: _main_job()["depth"],
     "main-job-moving": lambda: _main_job()["moving objects"],
