@@ -104,17 +104,16 @@ def _bench(script: str, *files: str):
 
 #: Marker name -> the table its results file renders to.
 RENDER = {
-    "seeds": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds.json")),
-    "kitti-motion-seeds": lambda: load_script("demo_seeds").render(_json(RESULTS / "kitti_motion_seeds.json")),
-    "seeds-avx512": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds_avx512.json")),
-    "seeds-1scale": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds_1scale.json")),
-    "kitti-motion-seeds-1scale": lambda: load_script("demo_seeds").render(_json(RESULTS / "kitti_motion_seeds_1scale.json")),
-    "kitti-motion-seeds-offaxis": lambda: load_script("demo_seeds").render(_json(RESULTS / "kitti_motion_seeds_offaxis4.json")),
-    "kitti-motion-seeds-offaxis-1scale": lambda: load_script("demo_seeds").render(
-        _json(RESULTS / "kitti_motion_seeds_offaxis1.json")),
-    "kitti-motion-seeds-offaxis-rs03": lambda: load_script("demo_seeds").render(
-        _json(RESULTS / "kitti_motion_seeds_offaxis_rs03.json")),
-    "seeds-offaxis": lambda: load_script("demo_seeds").render(_json(RESULTS / "seeds_offaxis.json")),
+    **{name: (lambda file=file: load_script("demo_seeds").render(_json(RESULTS / file))) for name, file in (
+        ("seeds", "seeds.json"),
+        ("kitti-motion-seeds", "kitti_motion_seeds.json"),
+        ("seeds-avx512", "seeds_avx512.json"),
+        ("seeds-1scale", "seeds_1scale.json"),
+        ("kitti-motion-seeds-1scale", "kitti_motion_seeds_1scale.json"),
+        ("kitti-motion-seeds-offaxis", "kitti_motion_seeds_offaxis4.json"),
+        ("kitti-motion-seeds-offaxis-1scale", "kitti_motion_seeds_offaxis1.json"),
+        ("kitti-motion-seeds-offaxis-rs03", "kitti_motion_seeds_offaxis_rs03.json"),
+        ("seeds-offaxis", "seeds_offaxis.json"))},
     "real-clips": _real_clips,
     "main-job-depth": lambda: _main_job()["depth"],
     "main-job-moving": lambda: _main_job()["moving objects"],

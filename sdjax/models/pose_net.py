@@ -17,9 +17,9 @@ The off-axis factor (``off_axis_scale``; 1 by default, the three axes alike) mul
 translation's x and y outputs apart from its z, the optical axis. A driving camera moves
 along that axis: across it about a centimetre a frame against a metre forward (KITTI
 odometry 00-10: median 0.4-1.1 cm, 99th percentile 2-11 cm, most on slow turns). From the
-zero head, Adam first moves every head weight by about the
-learning rate whatever its gradient, so the three translation outputs grow alike and the
-first poses are tens of degrees off the axis; a sideways error that the flow of a near
+zero head, Adam first moves every head weight by about the learning rate whatever its
+gradient, so the three translation outputs grow alike and the first poses are tens of
+degrees off the axis; a sideways error that the flow of a near
 scene allows then lingers. A factor of 0.03 gives each axis steps of its own size, as the
 rotation factor does the rotation, and leaves the sideways motion reachable (a head output
 of 1 is 3 cm). On KITTI's motion it more than halves the translation's direction error on
@@ -97,8 +97,9 @@ class PoseNet(nnx.Module):
         self.pairs = frames - 1
         self.head = nnx.Conv(prev, 6 * self.pairs, (1, 1), rngs=rngs,
                              **({"kernel_init": nnx.initializers.zeros_init()} if config.zero_init else {}))
-        self.translation_scale, self.rotation_scale = float(config.translation_scale), float(config.rotation_scale)
-        self.off_axis_scale = float(config.off_axis_scale)
+        t, o = float(config.translation_scale), float(config.translation_scale * config.off_axis_scale)
+        # The factors on (tx, ty, tz, rx, ry, rz).
+        self.output_scale = (o, o, t) + (float(config.rotation_scale),) * 3
         self.centred_inputs = config.centred_inputs
 
     def __call__(self, frames):
@@ -106,9 +107,7 @@ class PoseNet(nnx.Module):
         for layer in self.layers:
             x = jax.nn.relu(layer(x))
         pose = jnp.mean(self.head(x), axis=(1, 2))
-        t, o = self.translation_scale, self.translation_scale * self.off_axis_scale
-        scale = jnp.asarray([o, o, t] + [self.rotation_scale] * 3, pose.dtype)
-        return pose.reshape(-1, self.pairs, 6) * scale
+        return pose.reshape(-1, self.pairs, 6) * jnp.asarray(self.output_scale, pose.dtype)
 
 
 def poses_to_T_src_tgt(pose):
