@@ -13,7 +13,9 @@ the training drives' mean), and how many seeds beat each baseline. One run's num
 can mislead: rounding alone (another CPU, another convolution kernel) sends the same seed
 along another trajectory, and at this budget the 5-frame ATE moves by a third. Two
 held-out pose drives are a small sample of KITTI's 09 and 10: ``--pose-drives 10`` scores
-five of each (about 30 s more a seed; a finished folder is scored again, not retrained).
+five of each (about 30 s more a seed; a finished folder is scored again, not retrained), and
+``--pose-pairs mean`` reads each frame pair as the mean of the pose net's two estimates of
+it (``sdjax demo --pose-pairs``; likewise scored again).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 from sdjax import hostmem, jobs
 from sdjax.config import load_config
 from sdjax.jobs.demo import PAPER_MEAN_ODOM, baselines
+from sdjax.models.inference import PAIRS
 from sdjax.train import Interrupted
 
 #: Columns: (header, source file, key path, lower is better).
@@ -49,15 +52,16 @@ def _get(results: dict, path: tuple[str, ...]) -> float:
     return float("nan") if results is None else float(results)  # JSON's null: a metric undefined there (nan)
 
 
-def _load(files: dict[str, Path], *, step: int, pose_drives: int) -> dict | None:
+def _load(files: dict[str, Path], *, step: int, pose_drives: int, pose_pairs: str = "first") -> dict | None:
     """A finished run's results, or None where a file is missing or unreadable, or its pose
-    was scored at another step or on another number of drives than asked for (a folder
-    reused with ``--steps`` or ``--pose-drives`` changed: its numbers would not be this
-    table's)."""
+    was scored at another step, on another number of drives or with other pairs than asked
+    for (a folder reused with ``--steps``, ``--pose-drives`` or ``--pose-pairs`` changed: its
+    numbers would not be this table's; a file from before ``pairs`` was recorded used
+    ``"first"``)."""
     try:
         results = {k: json.loads(f.read_text()) for k, f in files.items()}
         pose = results["pose"]  # one drive's numbers, or the mean over several (eval_pose's top level)
-        if pose["step"] != step or pose["drives"] != pose_drives:
+        if pose["step"] != step or pose["drives"] != pose_drives or pose.get("pairs", "first") != pose_pairs:
             return None
         results["pose"] = next(iter(pose["sequences"].values())) if len(pose["sequences"]) == 1 else pose
         for _, source, path, _ in COLUMNS:  # every column is there
@@ -81,21 +85,22 @@ def train_minutes(metrics: Path) -> dict[int, float]:
 
 
 def run_seed(workdir: Path, seed: int, *, steps: int | None, show_progress: bool, sets: tuple[str, ...] = (),
-             pose_drives: int = 1) -> dict:
+             pose_drives: int = 1, pose_pairs: str = "first") -> dict:
     """One seed's main job: ``{"depth": ..., "pose": ...}``, read from its folder when it
     finished there with these steps and pose drives; otherwise (no results, a damaged
     results file, or results of another step or drive count) the job runs, which resumes
     from the folder's latest checkpoint (training on to ``steps``, or only scoring again)
     and rewrites the results. ``sets`` are
     config overrides (``KEY=VALUE``) after the seed's, for a variant of the main job;
-    ``pose_drives`` its held-out pose drives (``sdjax demo --pose-drives``)."""
+    ``pose_drives`` and ``pose_pairs`` its held-out pose drives and how their frame pairs
+    are read (``sdjax demo --pose-drives``, ``--pose-pairs``)."""
     out = workdir / f"seed{seed}"
     files = {"depth": out / "eval_depth.json", "pose": out / "eval_pose.json"}
     config = load_config("synthetic_small", [f"seed={seed}", *([f"steps={steps}"] if steps else []), *sets])
-    results = _load(files, step=config.steps, pose_drives=pose_drives)
+    results = _load(files, step=config.steps, pose_drives=pose_drives, pose_pairs=pose_pairs)
     if results is None:
-        jobs.run_demo(out, config, pose_drives=pose_drives, show_progress=show_progress)
-        results = _load(files, step=config.steps, pose_drives=pose_drives)
+        jobs.run_demo(out, config, pose_drives=pose_drives, pose_pairs=pose_pairs, show_progress=show_progress)
+        results = _load(files, step=config.steps, pose_drives=pose_drives, pose_pairs=pose_pairs)
         if results is None:
             raise RuntimeError(f"demo_seeds: the main job of seed {seed} left no readable results in {out}")
     return results
@@ -175,6 +180,9 @@ def main(argv=None) -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override for a variant of the main job, after the seed's (repeatable)")
     ap.add_argument("--pose-drives", type=int, default=1, help="held-out pose drives (default: 1, as sdjax demo)")
+    ap.add_argument("--pose-pairs", choices=PAIRS, default="first",
+                    help="how frame pairs are read from the pose net's 3-frame stacks (sdjax demo --pose-pairs; "
+                    "default: first)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
     if argv is None:  # a command, not a test: huge pages for XLA's buffers (sdjax.hostmem), as `sdjax train`
@@ -190,8 +198,9 @@ def main(argv=None) -> int:
     except (ValueError, TypeError, KeyError) as e:
         ap.error(f"--set: {e}")
     rows = {s: run_seed(args.workdir, s, steps=args.steps, show_progress=not args.no_progress, sets=tuple(args.sets),
-                        pose_drives=args.pose_drives) for s in args.seeds}
+                        pose_drives=args.pose_drives, pose_pairs=args.pose_pairs) for s in args.seeds}
     md, numbers = table(rows, baselines(config, pose_drives=args.pose_drives))
+    numbers["pose_pairs"] = args.pose_pairs
     args.workdir.mkdir(parents=True, exist_ok=True)
     (args.workdir / "seeds.md").write_text(md + "\n")
     (args.workdir / "seeds.json").write_text(json.dumps(numbers, indent=2))

@@ -29,10 +29,15 @@ from sdjax.jobs import (eval_depth, eval_pose, export_model, run_demo, predict_f
                         save_json)
 from sdjax.jobs.export import FORMATS as EXPORT_FORMATS
 from sdjax.jobs.export import PLATFORMS as EXPORT_PLATFORMS
-from sdjax.jobs.evaluate import DATA
+from sdjax.jobs.evaluate import DATA, PAIRS
 from sdjax.train import Interrupted, NonFiniteError
 from sdjax.train.distributed import ProcessFailed, launch_local
 from sdjax.train.loop import claim_workdir
+
+#: The help of ``eval pose --pairs`` and ``demo --pose-pairs``.
+PAIRS_HELP = ("how each frame pair is read from the pose network's 3-frame stacks, each holding two pairs: first "
+              "(where it is a stack's first pair; default), second (where it is a stack's second) or mean (the mean "
+              "of the two)")
 
 #: Library parameters whose flag is not ``--`` + the name with dashes.
 _FLAG_OF = {"json_path": "--json", "out_dir": "--out", "input_dir": "--input", "name_or_file": "--config",
@@ -130,7 +135,7 @@ _UNUSED = {
                          "with --pred-disps (the disparities given are scored)"),
     ("depth", "synthetic"): (["--root", "--split", "--gt"], "with --data synthetic (its own drives and depth)"),
     ("depth", "kitti"): (["--drives", "--frames"], "with --data kitti (the split's frames)"),
-    ("pose", "given"): (["--data", "--root", "--sequences", "--drives", "--frames"],
+    ("pose", "given"): (["--data", "--root", "--sequences", "--drives", "--frames", "--pairs"],
                         "with --pred (the trajectory given is scored)"),
     ("pose", "synthetic"): (["--root", "--sequences", "--gt"], "with --data synthetic (its own drives and poses)"),
     ("pose", "kitti"): (["--drives", "--frames", "--gt"], "with --data kitti (the sequences' own poses)"),
@@ -147,7 +152,8 @@ def _check_eval_flags(args: argparse.Namespace) -> None:
 def _demo(args: argparse.Namespace) -> int:
     config = load_config(args.config, args.set)
     report = run_demo(args.workdir, config, depth_drives=args.depth_drives, depth_frames=args.depth_frames,
-                      pose_drives=args.pose_drives, pose_frames=args.pose_frames, show_progress=not args.no_progress, force=args.force)
+                      pose_drives=args.pose_drives, pose_frames=args.pose_frames, pose_pairs=args.pose_pairs,
+                      show_progress=not args.no_progress, force=args.force)
     print(f"\nreport: {report}")
     return 0
 
@@ -271,7 +277,7 @@ def _eval_pose(args: argparse.Namespace) -> int:
     _check_eval_flags(args)
     json_out = _json_output(args, args.pred, args.gt)
     r = eval_pose(args.checkpoint, data=args.data, root=args.root, sequences=args.sequences, pred=args.pred,
-                  gt=args.gt, drives=args.drives, frames=args.frames, out_dir=args.out,
+                  gt=args.gt, drives=args.drives, frames=args.frames, pairs=args.pairs, out_dir=args.out,
                   show_progress=not args.no_progress, force=args.force)
     print(P.format_table(r["sequences"]))
     rows = {"prediction": r} | {f"{key} ({b['over']})": b for key, b in r["baselines"].items()}
@@ -364,6 +370,7 @@ def _add_demo(sub) -> None:
                    "KITTI 09, the second 10)")
     p.add_argument("--pose-frames", type=_int_at_least(5), default=d["pose_frames"],
                    help="frames per held-out pose drive (default: %(default)s, about 1 m per frame)")
+    p.add_argument("--pose-pairs", choices=PAIRS, default=d["pose_pairs"], help=PAIRS_HELP)
     _progress(p, "no progress bars")
     _force(p)
     p.set_defaults(func=_demo)
@@ -518,6 +525,7 @@ def _add_eval(sub) -> None:
     p.add_argument("--drives", type=_count, default=d["drives"], help="synthetic test drives (default: %(default)s)")
     p.add_argument("--frames", type=_int_at_least(3), default=d["frames"],
                    help="frames per synthetic drive; KITTI errors need >= 100 m, ~1 m per frame (default: %(default)s)")
+    p.add_argument("--pairs", choices=PAIRS, default=d["pairs"], help=PAIRS_HELP)
     p.add_argument("--out", help="write trajectories (KITTI and TUM formats) and a top-view plot here")
     p.add_argument("--json", help="write the metrics here")
     _progress(p)

@@ -113,7 +113,10 @@ RENDER = {
         ("kitti-motion-seeds-offaxis", "kitti_motion_seeds_offaxis4.json"),
         ("kitti-motion-seeds-offaxis-1scale", "kitti_motion_seeds_offaxis1.json"),
         ("kitti-motion-seeds-offaxis-rs03", "kitti_motion_seeds_offaxis_rs03.json"),
+        ("kitti-motion-seeds-offaxis-rs03-mean", "kitti_motion_seeds_offaxis_rs03_mean.json"),
         ("seeds-offaxis", "seeds_offaxis.json"))},
+    **{name: (lambda file=file: load_script("pose_pairs").markdown(_json(RESULTS / file))) for name, file in (
+        ("pose-pairs-kitti", "pose_pairs_kitti.json"), ("pose-pairs-procedural", "pose_pairs_procedural.json"))},
     "real-clips": _real_clips,
     "main-job-depth": lambda: _main_job()["depth"],
     "main-job-moving": lambda: _main_job()["moving objects"],

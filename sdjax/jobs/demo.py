@@ -24,6 +24,8 @@ from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.jobs.evaluate import (MEAN_ODOM, MEAN_ODOM_PAPER, TRAINING_MEAN, TrainedRun, eval_depth, eval_pose,
                                  mean_odom_baselines, save_json, synthetic_drives, training_trajectories)
+from sdjax.errors import ArgumentError
+from sdjax.models.inference import PAIRS
 from sdjax.outputs import Outputs
 from sdjax.train import health, train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
@@ -100,10 +102,14 @@ REPORT_FOLDERS = ("figures",)
 
 
 def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, pose_drives: int = 1,
-             pose_frames: int = 150, show_progress: bool = True, force: bool = False) -> Path:
+             pose_frames: int = 150, pose_pairs: str = "first", show_progress: bool = True,
+             force: bool = False) -> Path:
     """Runs the whole job; returns the path of ``report.md``. Before training, the workdir
     is checked for files of the report that sdjax did not write (``sdjax.outputs``; replaced
-    only with ``force``)."""
+    only with ``force``). ``pose_pairs``: how the held-out drives' frame pairs are read from
+    the pose network's 3-frame stacks (``predict_pair_poses``' ``pairs``)."""
+    if pose_pairs not in PAIRS:
+        raise ArgumentError(f"{{pose_pairs}}: expected one of {', '.join(map(repr, PAIRS))}", pose_pairs=repr(pose_pairs))
     workdir = Path(workdir)
     outputs = Outputs(workdir, arg="workdir", command="demo", force=force)
     outputs.claim(REPORT_FILES + WORKDIR_FILES, folders=REPORT_FOLDERS + WORKDIR_FOLDERS)
@@ -115,8 +121,8 @@ def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
     run = TrainedRun.load(workdir)  # one restore, one rendering of the test drives, for every score below
     depth = eval_depth(run, drives=depth_drives, frames=depth_frames, figure=figures / "depth.png",
                        json_path=workdir / "eval_depth.json", show_progress=show_progress)
-    pose = eval_pose(run, drives=pose_drives, frames=pose_frames, out_dir=figures, json_path=workdir / "eval_pose.json",
-                     show_progress=show_progress)
+    pose = eval_pose(run, drives=pose_drives, frames=pose_frames, pairs=pose_pairs, out_dir=figures,
+                     json_path=workdir / "eval_pose.json", show_progress=show_progress)
     base = baselines(config, depth_drives=depth_drives, depth_frames=depth_frames, pose_drives=pose_drives,
                      pose_frames=pose_frames, run=run)
     constant = base["depth"]
@@ -210,7 +216,9 @@ def _render(config, last, train_s, depth, base, pose, gain, depth_drives, depth_
               "Columns: image, prediction (median-scaled), ground truth, abs-rel error (black 0, yellow >= 0.3).", "",
               "## Pose", "",
               f"{drives}; snippet ATE as SfMLearner (the paper's Table 2), the "
-              "chained trajectory after a Sim(3) alignment.", "",
+              "chained trajectory after a Sim(3) alignment"
+              + ("; each frame pair the mean of the two 3-frame stacks' estimates of it" if pose.get("pairs") == "mean"
+                 else "") + ".", "",
               tables["pose"], "",
               *(f"![trajectory]({rel(seq['figure'])})" for seq in pose["sequences"].values()), "",
               "## Training", "", f"![training diagnostics]({rel(curve)})", "",

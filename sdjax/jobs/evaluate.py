@@ -35,6 +35,7 @@ from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
 from sdjax.evaluation.figures import depth_strip, trajectory_plot
 from sdjax.models import predict_depths, predict_pair_poses
+from sdjax.models.inference import PAIRS
 from sdjax.train.checkpoint import load_trained
 
 #: The values of ``data=``.
@@ -344,12 +345,12 @@ def eval_depth(checkpoint=None, *, data: str = "synthetic", root=None, split: st
     return results
 
 
-def _synthetic_poses(run: TrainedRun, *, drives, frames, show_progress, **_) -> dict:
+def _synthetic_poses(run: TrainedRun, *, drives, frames, pairs, show_progress, **_) -> dict:
     runs = {}
     for k, (drive, rendered) in enumerate(run.test_drives(drives=drives, frames=frames, show_progress=show_progress)):
         images = np.stack([f["rgb"] for f in rendered])
         runs[f"synthetic_{k + 1}"] = (drive.world.T_w_c.astype(np.float64),
-                                      predict_pair_poses(run.model, run.params, images))
+                                      predict_pair_poses(run.model, run.params, images, pairs=pairs))
     return runs
 
 
@@ -359,7 +360,7 @@ def _frame_list(frames: list[int], most: int = 5) -> str:
     return shown + (f", ... ({len(frames)} in all)" if len(frames) > most else "")
 
 
-def _kitti_poses(run: TrainedRun, *, root, sequences, show_progress, **_) -> dict:
+def _kitti_poses(run: TrainedRun, *, root, sequences, pairs, show_progress, **_) -> dict:
     model, params, config = run.model, run.params, run.config
     if not root:
         raise ArgumentError("data='kitti' needs {root:name} (the KITTI odometry folder)", root=None)
@@ -384,7 +385,7 @@ def _kitti_poses(run: TrainedRun, *, root, sequences, show_progress, **_) -> dic
         images = LazyFrames([odo.image_path(folder, f, "l") for f in frames_on_disk], config.height, config.width)
         bar = tqdm(total=len(images) - 2, desc=f"predict poses {int(seq):02d}", unit="frame",
                    disable=not show_progress)
-        runs[f"{int(seq):02d}"] = (T_gt, predict_pair_poses(model, params, images, progress=bar))
+        runs[f"{int(seq):02d}"] = (T_gt, predict_pair_poses(model, params, images, pairs=pairs, progress=bar))
         bar.close()
     return runs
 
@@ -413,7 +414,7 @@ def pose_headline(sequences: dict[str, dict]) -> dict[str, float]:
 
 
 def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences: Sequence[int] = (9, 10), pred=None,
-              gt=None, drives: int = 1, frames: int = 150, out_dir=None, json_path=None,
+              gt=None, drives: int = 1, frames: int = 150, pairs: str = "first", out_dir=None, json_path=None,
               show_progress: bool = True, force: bool = False) -> dict:
     """Pose metrics per sequence: a checkpoint's predictions, or a trajectory file ``pred``
     against a ground-truth file ``gt``. Writes trajectories in KITTI and TUM formats and a
@@ -426,7 +427,9 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
     ``trajectory.TUM_MAX_DIFF_S``). With ``data="kitti"`` the ground truth is camera 2's trajectory
     (``KittiOdometry.trajectory``). ``force`` replaces files under ``out_dir`` (or a
     ``json_path``) that sdjax did not write (``sdjax.outputs``); at least ``MIN_POSES``
-    poses per sequence, and a ground truth that moves.
+    poses per sequence, and a ground truth that moves. ``pairs``: how a checkpoint's
+    frame pairs are read from its 3-frame stacks (``predict_pair_poses``: ``"first"`` or
+    ``"mean"``).
 
     Returns:
       ``{"sequences": {name: evaluate_pose's dict}, ...source}`` and, at the top level,
@@ -437,6 +440,8 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
                             pred=pred, gt=gt)
     if pred is not None and gt is None:
         raise ArgumentError("{pred:name} needs {gt:name} (the ground-truth poses)", pred=pred, gt=gt)
+    if pairs not in PAIRS:
+        raise ArgumentError(f"{{pairs}}: expected one of {', '.join(map(repr, PAIRS))}", pairs=repr(pairs))
     names = ([Path(pred).stem] if pred is not None else [f"synthetic_{k + 1}" for k in range(drives)]
              if data == "synthetic" else [f"{int(s):02d}" for s in sequences])
     outputs = None
@@ -453,10 +458,11 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
         _check_data(data)
         run = checkpoint if isinstance(checkpoint, TrainedRun) else TrainedRun.load(checkpoint)
         gather = {"synthetic": _synthetic_poses, "kitti": _kitti_poses}[data]
-        runs = gather(run, root=root, sequences=sequences, drives=drives, frames=frames, show_progress=show_progress)
+        runs = gather(run, root=root, sequences=sequences, drives=drives, frames=frames, pairs=pairs,
+                      show_progress=show_progress)
         source = ({"data": "synthetic test drives", "drives": drives, "frames": frames} if data == "synthetic"
                   else {"data": "kitti", "root": str(root)})
-        source |= {"checkpoint": str(run.checkpoint), "step": run.step}
+        source |= {"checkpoint": str(run.checkpoint), "step": run.step, "pairs": pairs}
     results: dict = {"sequences": {}, **source}
     for name, (T_gt, pairs) in runs.items():
         try:

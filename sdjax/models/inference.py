@@ -49,19 +49,47 @@ def predict_depths(model: Model, params, images: Sequence[Any], semantics: Seque
     return np.concatenate(out)
 
 
+#: How ``predict_pair_poses`` forms a pair from the stacks that hold it.
+PAIRS = ("first", "second", "mean")
+
+
+def mean_pose(T_a: np.ndarray, T_b: np.ndarray) -> np.ndarray:
+    """``[..., 4, 4]`` rigid transforms, two estimates of one motion -> their mean: the
+    rotations' geodesic midpoint, the translations' mean (float64).
+
+    For two rotations the nearest rotation to ``(R_a + R_b) / 2`` (its polar factor) is
+    ``R_a exp(log(R_a^T R_b) / 2)``, the midpoint on the geodesic, wherever they are less
+    than 180 degrees apart (it is undefined at 180 degrees).
+    """
+    T_a, T_b = np.asarray(T_a, np.float64), np.asarray(T_b, np.float64)
+    U, _, Vt = np.linalg.svd(T_a[..., :3, :3] + T_b[..., :3, :3])
+    out = T_a.copy()
+    out[..., :3, :3] = U @ Vt  # a sum of two rotations under 180 degrees apart has det > 0
+    out[..., :3, 3] = 0.5 * (T_a[..., :3, 3] + T_b[..., :3, 3])
+    return out
+
+
 def predict_pair_poses(model: Model, params, images: Sequence[Any], *, batch_size: int = 8,
-                       progress=None) -> np.ndarray:
+                       pairs: str = "first", progress=None) -> np.ndarray:
     """``[N, H, W, 3]`` consecutive frames -> ``[N - 1, 4, 4]`` transforms ``T_i_{i+1}`` (float64).
 
-    The pose network sees 3-frame stacks; pair ``(i, i+1)`` is taken from the stack
-    ``(i, i+1, i+2)`` (its ``T_0_1``), the last pair from the last stack's ``T_1_2``.
-    ``images`` may be anything that slices into arrays.
+    The pose network sees 3-frame stacks, so each pair but the first and the last is in
+    two of them: the first pair of ``(i, i+1, i+2)`` (its ``T_0_1``) and the second of
+    ``(i-1, i, i+1)`` (the inverse of its ``T_2_1``). The paper does not say which a
+    5-frame snippet uses. ``pairs="first"`` (the default) takes each pair where it is a
+    stack's first, ``"second"`` where it is a stack's second (the sequence's first pair
+    and last pair, in one stack only, are taken from it either way), and ``"mean"`` the
+    mean of the two (``mean_pose``): the network's two readings of one motion
+    (docs/evaluation.md says what each scores). ``images`` may be anything that slices
+    into arrays.
     """
     N = len(images)
     if N < 3:
         raise ValueError(f"predict_pair_poses: the pose network needs at least 3 frames, got {N}")
     if batch_size < 1:
         raise ValueError(f"predict_pair_poses: batch_size must be >= 1, got {batch_size}")
+    if pairs not in PAIRS:
+        raise ValueError(f"predict_pair_poses: pairs must be one of {', '.join(map(repr, PAIRS))}, got {pairs!r}")
     _check_progress(progress)
     out = []
     for i in range(0, N - 2, batch_size):
@@ -75,4 +103,8 @@ def predict_pair_poses(model: Model, params, images: Sequence[Any], *, batch_siz
         if progress is not None:
             progress.update(n)
     T = np.concatenate(out)  # [N - 2, 2, 4, 4]: T_0_1 and T_2_1 (target to source) of each stack
-    return np.concatenate([T[:, 0], np.linalg.inv(T[-1:, 1])])
+    first = np.concatenate([T[:, 0], np.linalg.inv(T[-1:, 1])])
+    if pairs == "first":
+        return first
+    second = np.concatenate([T[:1, 0], np.linalg.inv(T[:, 1])])  # pair i from the stack centred on i
+    return second if pairs == "second" else mean_pose(first, second)

@@ -102,6 +102,27 @@ def test_results_of_another_step_or_drive_count_are_not_reused(demo_seeds, tmp_p
     assert calls == [(3600, 1), (3600, 10)] and row["pose"]["ate_5_mean"] == 0.1
 
 
+def test_results_read_with_other_pairs_are_scored_again(demo_seeds, tmp_path, monkeypatch):
+    # A results file without "pairs" was read the default way ("first"): reused for it, and
+    # scored again for --pose-pairs mean, which is then recorded and reused.
+    _finished_run(tmp_path / "seed0", 0.2, 0.02)
+    calls = []
+
+    def fake_main_job(workdir, config, **kwargs):
+        calls.append(kwargs["pose_pairs"])
+        seq = {"ate_5_mean": 0.015, "ate_3_mean": 0.01, "ate_rmse": 1.0, "t_err": 1.0, "r_err": 1.0}
+        (Path(workdir) / "eval_pose.json").write_text(json.dumps(
+            {"sequences": {"synthetic_1": seq}, "step": config.steps, "drives": 1, "pairs": kwargs["pose_pairs"], **seq}))
+
+    monkeypatch.setattr(demo_seeds.jobs, "run_demo", fake_main_job)
+    assert demo_seeds.run_seed(tmp_path, 0, steps=None, show_progress=False)["pose"]["ate_5_mean"] == 0.02
+    assert calls == []
+    row = demo_seeds.run_seed(tmp_path, 0, steps=None, show_progress=False, pose_pairs="mean")
+    assert calls == ["mean"] and row["pose"]["ate_5_mean"] == 0.015
+    demo_seeds.run_seed(tmp_path, 0, steps=None, show_progress=False, pose_pairs="mean")
+    assert calls == ["mean"]
+
+
 def test_several_pose_drives_give_their_mean_and_an_undefined_metric_stays_nan(demo_seeds, tmp_path):
     _finished_run(tmp_path / "seed0", 0.2, 0.02)
     pose = json.loads((tmp_path / "seed0" / "eval_pose.json").read_text())

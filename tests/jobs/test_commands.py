@@ -204,6 +204,14 @@ def test_eval_depth_and_pose_on_synthetic(trained, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Beside the Mean Odom. baselines:" in out
     assert f"| Mean Odom. as the paper's (the training drives' mean) | {paper['ate_5_mean']:.4f}" in out
+    # Each pair read as the mean of its two stacks' estimates: recorded, and a different
+    # number from the same network (the two readings of an untrained-ish net disagree).
+    assert p["pairs"] == "first"
+    assert main(["eval", "pose", "--checkpoint", str(trained), "--frames", "20", "--pairs", "mean", "--json",
+                 str(tmp_path / "pose_mean.json"), "--no-progress"]) == 0
+    m = json.loads((tmp_path / "pose_mean.json").read_text())
+    assert m["pairs"] == "mean" and np.isfinite(m["ate_5_mean"]) and m["ate_5_mean"] != p["ate_5_mean"]
+    assert m["baselines"]["Mean Odom."]["ate_5_mean"] == pytest.approx(own["ate_5_mean"])
 
 
 def test_eval_precomputed_predictions(tmp_path, capsys):

@@ -1,6 +1,7 @@
 """The main job's baselines and tables over several held-out pose drives."""
 
 import numpy as np
+import pytest
 
 from sdjax.config import load_config
 from sdjax.jobs.demo import _follows, baselines, report_tables
@@ -67,3 +68,12 @@ def test_the_papers_mean_odom_is_the_training_drives_mean_motion():
     pose = base["pose"]
     assert "the paper's" not in report_tables(base["depth"], pose, old)["pose"]
     assert "the paper's" in report_tables(base["depth"], pose, base)["pose"]
+
+
+def test_a_bad_pose_pairs_is_refused_before_anything_is_written(tmp_path):
+    from sdjax.errors import ArgumentError
+    from sdjax.jobs import run_demo
+
+    with pytest.raises(ArgumentError, match="pose_pairs.*'both'.*expected one of 'first', 'second', 'mean'"):
+        run_demo(tmp_path / "w", load_config("synthetic_small"), pose_pairs="both")
+    assert not (tmp_path / "w").exists()

@@ -129,6 +129,7 @@ def test_a_figure_that_cannot_be_drawn_is_refused(tmp_path):
     (["eval", "depth", "--checkpoint", "w", "--root", "/kitti"], "--root"),
     (["eval", "depth", "--checkpoint", "w", "--data", "kitti", "--frames", "3"], "--frames"),
     (["eval", "pose", "--pred", "p.txt", "--gt", "g.txt", "--sequences", "9"], "--sequences"),
+    (["eval", "pose", "--pred", "p.txt", "--gt", "g.txt", "--pairs", "mean"], "--pairs"),
     (["eval", "pose", "--checkpoint", "w", "--gt", "g.txt"], "--gt"),
     (["kitti", "export-gt", "--annotated", "a", "--split", "eigen_benchmark", "--out", "g.npz", "--pixel=centre"],
      "--pixel"),
