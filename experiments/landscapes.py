@@ -7,8 +7,9 @@ at the true geometry?
 For each of ``--drives`` held-out drives (the "val" split: worlds no test or training run
 uses), ``--snippets`` snippets of 64 x 208 frames with their true depth (the sky at the
 network's 100 m ceiling) and pose, every probe of ``sdjax.losses.landscape`` (depth scaled,
-everything far or near, the depth range narrowed or widened, the depth blurred, no motion,
-velocity errors on each pose axis) is scored by every
+everything far or near, the depth range narrowed or widened, the depth blurred, the poles or
+the cars pushed back (on the drives that have them), no motion, velocity errors on each
+pose axis) is scored by every
 term, averaged over the drive's snippets. Printed: per probe and term, on how many drives
 the probe is *not above* the truth (0 everywhere is what a loss needs), then each such
 case with its values. ``L_road`` and the smoothness term do not see the pose and are not
@@ -43,12 +44,15 @@ def drive_landscape(drive, snippets: int, config: ObjectiveConfig) -> dict[str, 
 
 
 def judge(per_drive: list[dict]) -> tuple[dict, list]:
-    """``(counts {probe: {term: drives not above the truth}}, cases [(drive, probe, term, value, truth)])``."""
-    names = [n for n in per_drive[0] if n != "truth"]
+    """``(counts {probe: {term: drives not above the truth}}, cases [(drive, probe, term, value, truth)])``
+    over the drives that have the probe (a class probe only where the class is)."""
+    names = list(dict.fromkeys(n for values in per_drive for n in values if n != "truth"))
     counts = {n: {t: 0 for t in TERMS} for n in names}
     cases = []
     for d, values in enumerate(per_drive):
         for n in names:
+            if n not in values:
+                continue
             for t in TERMS:
                 if not values[n][t] > values["truth"][t]:
                     counts[n][t] += 1
@@ -81,19 +85,20 @@ def main(argv=None) -> None:
     per_drive = [drive_landscape(d, args.snippets, config)
                  for d in tqdm(drives, desc="drives", disable=args.no_progress)]
     counts, cases = judge(per_drive)
+    present = {n: sum(n in values for values in per_drive) for n in counts}
     print(f"{args.drives} drives ({args.motion} motion, {'with' if args.cars else 'no'} moving cars), "
           f"{args.snippets} snippets each, {time.perf_counter() - t0:.0f} s\n")
     print("| probe | " + " | ".join(f"{t}: drives not above the truth" for t in TERMS) + " |")
     print("|---|" + "---|" * len(TERMS))
     for n, c in counts.items():
-        print(f"| {n} | " + " | ".join(f"{c[t]}/{args.drives}" for t in TERMS) + " |")
+        print(f"| {n} | " + " | ".join(f"{c[t]}/{present[n]}" for t in TERMS) + " |")
     print(f"\n{len(cases)} cases" + (":" if cases else " (every term above its truth on every drive)"))
     for d, n, t, v, truth in cases:
         print(f"  drive {d} ({drives[d].config.trajectory}): {t} at {n} {v:.5g} <= truth {truth:.5g}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({"args": vars(args), "per_drive": per_drive, "counts": counts,
-                                               "cases": [list(c) for c in cases]}, indent=1))
+                                               "drives_with": present, "cases": [list(c) for c in cases]}, indent=1))
 
 
 if __name__ == "__main__":

@@ -5,8 +5,9 @@ and pose the ways a network errs: the depth scaled (the scale is free in monocul
 training, so a term that changes with it prefers a size of the scene), every depth at one
 far or one near plane, the depth range compressed or stretched about each frame's median
 and the depth map blurred (a trained network's depth is both: its range narrower than the
-truth's, its edges smeared), the identity warp (no motion), and a velocity error along each
-of the six pose axes, at two sizes. ``landscape`` evaluates every term of ``objective`` at
+truth's, its edges smeared), the pixels of one class pushed back (the thin poles and the cars
+a trained network puts too far), the identity warp (no motion), and a velocity error along
+each of the six pose axes, at two sizes. ``landscape`` evaluates every term of ``objective`` at
 each probe. The landscape tests (``tests/losses/test_landscape.py``) and
 ``experiments/landscapes.py`` (many drives, each judged on its own) read them.
 """
@@ -22,6 +23,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from sdjax import geometry as G
+from sdjax import semantics as sem
 from sdjax._checks import Contract
 from sdjax.losses.objective import ObjectiveConfig, objective
 
@@ -42,6 +44,12 @@ FAR_M, NEAR_M = 100.0, 2.0
 RANGES = (0.7, 1.3)
 #: Standard deviation (pixels) of the Gaussian blur of log depth in "depth blurred".
 BLUR_PX = 2.0
+#: ``(label, name, factor)``: every pixel labelled ``label`` at ``factor`` times its depth
+#: (capped at ``FAR_M``) in the probe ``"<name> x<factor>"``. The main job's networks on
+#: KITTI's motion put poles 2.0-2.4x too far and cars 1.3-1.5x (per-class abs_rel 1.0-1.4
+#: and 0.32-0.48 on the held-out drives); poles are 2 % of those pixels and 15-18 % of the
+#: error.
+CLASS_PUSHES = ((sem.POLE, "poles", 2.3), (sem.CAR, "cars", 1.4))
 
 
 def _depth_range(D: np.ndarray, g: float) -> np.ndarray:
@@ -78,13 +86,16 @@ def velocity_error(T_src_tgt: ArrayLike, delta: ArrayLike) -> jax.Array:
     return jnp.stack([T_0_1 @ E, G.se3_inverse(T_1_2 @ E)], axis=-3)
 
 
-def probes(depths: ArrayLike, T_src_tgt: ArrayLike) -> dict[str, tuple[jax.Array, jax.Array]]:
+def probes(depths: ArrayLike, T_src_tgt: ArrayLike, *, semantics: ArrayLike | None = None
+           ) -> dict[str, tuple[jax.Array, jax.Array]]:
     """``name -> (depths, T_src_tgt)``: the truth and its perturbations, each the inputs'
     shapes (``depths [..., 3, H, W]``, ``T_src_tgt [..., 2, 4, 4]``). Names: ``truth``,
     ``depth xK`` for K in ``SCALES``, ``everything far`` / ``everything near`` (every
     depth at ``FAR_M`` / ``NEAR_M``), ``depth range ^G`` for G in ``RANGES``, ``depth
     blurred`` (``BLUR_PX``), ``identity warp``, and ``<axis> <+|-><large|small>`` for every
-    axis of ``AXES``."""
+    axis of ``AXES``; with ``semantics`` (the labels, ``depths``' shape), also ``<name>
+    x<factor>`` for each class of ``CLASS_PUSHES`` that has a pixel there (the pixels as
+    labelled: with noisy labels, what a network that reads them would push back)."""
     D, T = jnp.asarray(depths), jnp.asarray(T_src_tgt)
     out = {"truth": (D, T)}
     for k in SCALES:
@@ -95,6 +106,14 @@ def probes(depths: ArrayLike, T_src_tgt: ArrayLike) -> dict[str, tuple[jax.Array
     for g in RANGES:
         out[f"depth range ^{g}"] = (jnp.asarray(_depth_range(host, g)), T)
     out["depth blurred"] = (jnp.asarray(_blurred(host, BLUR_PX)), T)
+    if semantics is not None:
+        labels = np.asarray(semantics)
+        if labels.shape != host.shape:
+            raise ValueError(f"probes: semantics must have the depths' shape {host.shape}, got {labels.shape}")
+        for label, name, factor in CLASS_PUSHES:
+            if np.any(labels == label):
+                out[f"{name} x{factor}"] = (jnp.asarray(np.where(labels == label, np.minimum(host * factor, FAR_M),
+                                                                 host).astype(host.dtype)), T)
     out["identity warp"] = (D, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), T.shape))
     for size_name, sizes in (("large", LARGE), ("small", SMALL)):
         for i, axis in enumerate(AXES):
@@ -125,7 +144,7 @@ def landscape(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, semant
     T_src_tgt = c.floating("T_src_tgt", T_src_tgt, "n 2 4 4", like=images)
     semantics = c.integer("semantics", semantics, "n 3 h w")
     K = c.floating("K", K, "n 3 3", like=images)
-    named = probes(depths, T_src_tgt)
+    named = probes(depths, T_src_tgt, semantics=semantics)
     names = list(named)
     D = jnp.stack([named[n][0] for n in names])
     T = jnp.stack([named[n][1] for n in names])
@@ -142,7 +161,7 @@ def _evaluator(config: ObjectiveConfig):
     def run(images, D, T, semantics, K):
         def one(probe):
             d, t = probe
-            f = lambda im, dd, tt, sem, k: objective(im, dd, tt, sem, k, key=None, config=config)[1]  # noqa: E731
+            f = lambda im, dd, tt, lab, k: objective(im, dd, tt, lab, k, key=None, config=config)[1]  # noqa: E731
             return jax.vmap(f)(images, d, t, semantics, K)
 
         return jax.lax.map(one, (D, T))

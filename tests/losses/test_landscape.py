@@ -24,7 +24,7 @@ import pytest
 from sdjax import losses as L
 from sdjax.data.synthetic.dataset import SyntheticDrive
 from sdjax.losses import landscape as LS
-from sdjax.losses.landscape import AXES, RANGES, SCALES
+from sdjax.losses.landscape import AXES, CLASS_PUSHES, RANGES, SCALES
 
 H, W = 64, 208
 
@@ -114,6 +114,24 @@ def test_road_and_smoothness_do_not_depend_on_scale_or_pose():
     assert values["truth"]["road_exact"] == 0.0
 
 
+def test_poles_and_cars_pushed_back_cost_every_term_but_l_3d_on_the_poles():
+    """The trained networks put thin poles 2.0-2.4x too far (15-18 % of their depth error on
+    KITTI's motion). Not the objective's preference: pushed back, the poles and the cars
+    cost L_img, L_ss and the total. L_3D alone scores the poles pushed back lower (measured
+    6.40e-3 against 6.54e-3): at the truth the two frames' depth maps disagree at a thin
+    pole's edges (a pixel's sample in the other frame straddles pole and background), and
+    pushing the pole towards its background narrows the gap; weighted, a fraction of what
+    L_img charges (a 0.1 x 1.5e-4 fall against a 9.5e-4 rise)."""
+    values = landscape()
+    names = [f"{name} x{factor}" for _, name, factor in CLASS_PUSHES]
+    assert names == ["poles x2.3", "cars x1.4"] and set(names) <= set(values)
+    for term in ("img", "ss", "ss_exact", "total"):
+        assert _above_truth(values, term, names) == {}, term
+    truth, poles = values["truth"], values["poles x2.3"]
+    assert poles["3d"] < truth["3d"] < values["cars x1.4"]["3d"]
+    assert 0.1 * (truth["3d"] - poles["3d"]) < 0.1 * (poles["img"] - truth["img"])
+
+
 def test_the_papers_minimum_over_sources_in_l_ss_is_not_lowest_at_the_truth():
     # Why sdjax reduces L_ss over the sources by a mean: with the paper's minimum (and the
     # bilinear surrogate with border samples counted) some wrong geometry scores lower.
@@ -187,3 +205,20 @@ def test_the_shape_probes_keep_each_frames_median_and_change_its_range():
     blurred = np.asarray(named["depth blurred"][0])
     np.testing.assert_allclose(blurred[1, 2], 7.0, rtol=1e-5)
     assert np.all(spread(blurred)[spread(D) > 1.01] < spread(D)[spread(D) > 1.01])
+
+
+def test_the_class_probes_push_only_their_class_and_only_where_it_is():
+    rng = np.random.default_rng(1)
+    D = rng.uniform(2.0, 60.0, (2, 3, 16, 20)).astype(np.float32)
+    labels = np.full(D.shape, 2, np.int32)  # building
+    labels[0, 1, 4:9, 5] = 5  # a pole in one frame
+    T = np.broadcast_to(np.eye(4, dtype=np.float32), (2, 2, 4, 4))
+    named = LS.probes(D, T, semantics=labels)
+    assert "poles x2.3" in named and "cars x1.4" not in named  # no car pixel: no car probe
+    P = np.asarray(named["poles x2.3"][0])
+    pole = labels == 5
+    np.testing.assert_allclose(P[pole], np.minimum(2.3 * D[pole], LS.FAR_M), rtol=1e-6)
+    np.testing.assert_array_equal(P[~pole], D[~pole])
+    assert "poles x2.3" not in LS.probes(D, T)  # without labels, no class probes
+    with pytest.raises(ValueError, match="semantics must have the depths' shape"):
+        LS.probes(D, T, semantics=labels[:, :2])
