@@ -63,8 +63,9 @@ def mean_pose(T_a: np.ndarray, T_b: np.ndarray) -> np.ndarray:
     """
     T_a, T_b = np.asarray(T_a, np.float64), np.asarray(T_b, np.float64)
     U, _, Vt = np.linalg.svd(T_a[..., :3, :3] + T_b[..., :3, :3])
+    U[..., :, 2] *= np.sign(np.linalg.det(U @ Vt))[..., None]  # a rotation, not a reflection, at any angle
     out = T_a.copy()
-    out[..., :3, :3] = U @ Vt  # a sum of two rotations under 180 degrees apart has det > 0
+    out[..., :3, :3] = U @ Vt
     out[..., :3, 3] = 0.5 * (T_a[..., :3, 3] + T_b[..., :3, 3])
     return out
 

@@ -83,6 +83,14 @@ def test_mean_pose_is_the_geodesic_midpoint(axis_a, axis_b, t_a, t_b, angle):
     np.testing.assert_allclose(mean_pose(T_b, T_a), got, atol=1e-9)
     np.testing.assert_allclose(mean_pose(T_a, T_a), T_a, atol=1e-12)
     np.testing.assert_allclose(got[:3, :3] @ got[:3, :3].T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(got[:3, :3]) > 0
+
+
+def test_mean_pose_is_a_rotation_even_half_a_turn_apart():
+    T_a, T_b = np.eye(4), _rigid([0.0, 0.0, np.pi], [0.0, 0.0, 0.0])  # undefined midpoint, still a rotation
+    R = mean_pose(T_a, T_b)[:3, :3]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
 
 
 class _Scripted:
