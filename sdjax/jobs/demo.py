@@ -20,12 +20,11 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs.evaluate import (MEAN_ODOM, MEAN_ODOM_PAPER, TRAINING_MEAN, TrainedRun, eval_depth, eval_pose,
+from sdjax.jobs.evaluate import (MEAN_ODOM, MEAN_ODOM_PAPER, PAIRS, TRAINING_MEAN, TrainedRun, eval_depth, eval_pose,
                                  mean_odom_baselines, save_json, synthetic_drives, training_trajectories)
-from sdjax.errors import ArgumentError
-from sdjax.models.inference import PAIRS
 from sdjax.outputs import Outputs
 from sdjax.train import health, train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS

@@ -428,8 +428,8 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
     (``KittiOdometry.trajectory``). ``force`` replaces files under ``out_dir`` (or a
     ``json_path``) that sdjax did not write (``sdjax.outputs``); at least ``MIN_POSES``
     poses per sequence, and a ground truth that moves. ``pairs``: how a checkpoint's
-    frame pairs are read from its 3-frame stacks (``predict_pair_poses``: ``"first"`` or
-    ``"mean"``).
+    frame pairs are read from its 3-frame stacks (``predict_pair_poses``: ``"first"``,
+    ``"second"`` or ``"mean"``).
 
     Returns:
       ``{"sequences": {name: evaluate_pose's dict}, ...source}`` and, at the top level,
@@ -464,9 +464,9 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
                   else {"data": "kitti", "root": str(root)})
         source |= {"checkpoint": str(run.checkpoint), "step": run.step, "pairs": pairs}
     results: dict = {"sequences": {}, **source}
-    for name, (T_gt, pairs) in runs.items():
+    for name, (T_gt, T_rel) in runs.items():
         try:
-            r = P.evaluate_pose(T_gt, pairs)
+            r = P.evaluate_pose(T_gt, T_rel)
         except ValueError as e:
             where = "{gt}" if pred is not None else f"{name}'s ground truth"
             raise ArgumentError(f"{where}: {str(e).removeprefix('evaluate_pose: ')}", gt=gt) from None
