@@ -20,11 +20,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from sdjax.errors import ArgumentError
 from sdjax.evaluation import depth as D
 from sdjax.evaluation import pose as P
-from sdjax.jobs.evaluate import (MEAN_ODOM, MEAN_ODOM_PAPER, PAIRS, TRAINING_MEAN, TrainedRun, eval_depth, eval_pose,
-                                 mean_odom_baselines, save_json, synthetic_drives, training_trajectories)
+from sdjax.jobs.evaluate import (MEAN_ODOM, MEAN_ODOM_PAPER, TRAINING_MEAN, TrainedRun, check_pairs, eval_depth,
+                                 eval_pose, mean_odom_baselines, save_json, synthetic_drives, training_trajectories)
 from sdjax.outputs import Outputs
 from sdjax.train import health, train
 from sdjax.train.loop import WORKDIR_FILES, WORKDIR_FOLDERS
@@ -107,8 +106,7 @@ def run_demo(workdir, config, *, depth_drives: int = 2, depth_frames: int = 24, 
     is checked for files of the report that sdjax did not write (``sdjax.outputs``; replaced
     only with ``force``). ``pose_pairs``: how the held-out drives' frame pairs are read from
     the pose network's 3-frame stacks (``predict_pair_poses``' ``pairs``)."""
-    if pose_pairs not in PAIRS:
-        raise ArgumentError(f"{{pose_pairs}}: expected one of {', '.join(map(repr, PAIRS))}", pose_pairs=repr(pose_pairs))
+    check_pairs(pose_pairs, arg="pose_pairs")  # before training, not after it
     workdir = Path(workdir)
     outputs = Outputs(workdir, arg="workdir", command="demo", force=force)
     outputs.claim(REPORT_FILES + WORKDIR_FILES, folders=REPORT_FOLDERS + WORKDIR_FOLDERS)

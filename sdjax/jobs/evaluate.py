@@ -113,6 +113,12 @@ def _check_data(data: str) -> None:
         raise ArgumentError(f"{{data}}: expected one of {', '.join(map(repr, DATA))}", data=repr(data))
 
 
+def check_pairs(pairs: str, *, arg: str = "pairs") -> None:
+    """Refuses a ``pairs`` reading not in ``PAIRS``, named as the caller's argument ``arg``."""
+    if pairs not in PAIRS:
+        raise ArgumentError(f"{{{arg}}}: expected one of {', '.join(map(repr, PAIRS))}", **{arg: repr(pairs)})
+
+
 def _finite_or_null(value):
     """``value`` with every non-finite float as ``None``: JSON has no NaN (``null`` means
     undefined, e.g. KITTI's t_err on a trajectory shorter than 100 m)."""
@@ -440,8 +446,7 @@ def eval_pose(checkpoint=None, *, data: str = "synthetic", root=None, sequences:
                             pred=pred, gt=gt)
     if pred is not None and gt is None:
         raise ArgumentError("{pred:name} needs {gt:name} (the ground-truth poses)", pred=pred, gt=gt)
-    if pairs not in PAIRS:
-        raise ArgumentError(f"{{pairs}}: expected one of {', '.join(map(repr, PAIRS))}", pairs=repr(pairs))
+    check_pairs(pairs)
     names = ([Path(pred).stem] if pred is not None else [f"synthetic_{k + 1}" for k in range(drives)]
              if data == "synthetic" else [f"{int(s):02d}" for s in sequences])
     outputs = None

@@ -77,3 +77,7 @@ def test_a_bad_pose_pairs_is_refused_before_anything_is_written(tmp_path):
     with pytest.raises(ArgumentError, match="pose_pairs.*'both'.*expected one of 'first', 'second', 'mean'"):
         run_demo(tmp_path / "w", load_config("synthetic_small"), pose_pairs="both")
     assert not (tmp_path / "w").exists()
+    from sdjax.jobs import eval_pose
+
+    with pytest.raises(ArgumentError, match="pairs.*'both'.*expected one of 'first', 'second', 'mean'"):
+        eval_pose(tmp_path / "missing", pairs="both")  # refused before the checkpoint is looked for
