@@ -15,6 +15,16 @@ the probe is *not above* the truth (0 everywhere is what a loss needs), then eac
 case with its values. ``L_road`` and the smoothness term do not see the pose and are not
 judged on it. Streets are static unless ``--cars`` (moving cars break the static-scene
 model every term assumes).
+
+``--pull`` also asks, for each class of ``CLASS_PUSHES``, which way every term moves that
+class's depth (``sdjax.losses.landscape.class_pull``) at its true depth, half-way pushed and
+fully pushed back: printed per term, the mean over drives of the pull (positive: descent
+brings the class nearer) and on how many drives it pulls in. With ``--checkpoint`` (a
+training workdir, repeatable) the same at that network's own depth of the drives
+(median-scaled to the truth per frame, the true pose, the run's own loss settings): what a
+trained network is told about the classes it gets wrong.
+
+    python experiments/landscapes.py --drives 12 --motion kitti --pull --checkpoint runs/demo
 """
 
 from __future__ import annotations
@@ -30,7 +40,9 @@ from tqdm import tqdm
 from sdjax.config import override
 from sdjax.data.synthetic.dataset import MOTIONS, SplitSpec, make_split
 from sdjax.losses import ObjectiveConfig
-from sdjax.losses.landscape import landscape, true_geometry
+from sdjax.losses.landscape import CLASS_PUSHES, FAR_M, PULL_TERMS, class_pull, landscape, true_geometry
+from sdjax.models.inference import predict_depths
+from sdjax.train.checkpoint import load_trained
 
 TERMS = ("img", "ss", "3d", "total")
 H, W = 64, 208
@@ -41,6 +53,64 @@ def drive_landscape(drive, snippets: int, config: ObjectiveConfig) -> dict[str, 
     picks = np.linspace(0, len(drive) - 1, snippets).round().astype(int)
     values = landscape(**true_geometry([drive[int(j)] for j in picks]), config=config)
     return {n: {t: float(np.mean(v[t])) for t in TERMS} for n, v in values.items()}
+
+
+def pull_factors(factor: float) -> tuple[float, ...]:
+    """The truth, half-way and the class probe's push."""
+    return 1.0, round((1.0 + factor) / 2, 3), factor
+
+
+def drive_pull(drive, snippets: int, config: ObjectiveConfig, *, network=None) -> dict[str, dict[str, dict[str, float]]]:
+    """``class name -> {factor: {term: mean pull over the drive's snippets}}``, for the classes the drive has.
+
+    ``network``: ``(model, params)``: the pull at its depth (factor 1 only, key ``"1.0"``),
+    with ``"ratio"`` the median over the class's pixels of its depth over the truth."""
+    picks = np.linspace(0, len(drive) - 1, snippets).round().astype(int)
+    geometry = true_geometry([drive[int(j)] for j in picks])
+    if network is not None:
+        truth = geometry["depths"]
+        geometry["depths"] = scaled_depths(*network, geometry)
+    out = {}
+    for label, name, factor in CLASS_PUSHES:
+        if np.any(geometry["semantics"] == label):
+            factors = (1.0,) if network is not None else pull_factors(factor)
+            pulls = class_pull(**geometry, label=label, factors=factors, config=config)
+            out[name] = {str(f): {t: float(np.mean(v)) for t, v in terms.items()} for f, terms in pulls.items()}
+            if network is not None:
+                mask = geometry["semantics"] == label
+                out[name]["ratio"] = float(np.median(geometry["depths"][mask] / truth[mask]))
+    return out
+
+
+def scaled_depths(model, params, geometry) -> np.ndarray:
+    """The network's depth of every frame of the snippets, each frame median-scaled to its
+    true depth (as the evaluation scales it), in the network's range; ``[N, 3, H, W]``."""
+    images, labels, truth = geometry["images"], geometry["semantics"], geometry["depths"]
+    flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
+    D = predict_depths(model, params, flat(images), flat(labels) if model.depth_config.semantic_encoder else None)
+    D = D.reshape(truth.shape)
+    ratio = np.median(truth, axis=(-2, -1), keepdims=True) / np.median(D, axis=(-2, -1), keepdims=True)
+    return np.clip(D * ratio, 0.1, FAR_M).astype(np.float32)
+
+
+def print_pull(per_drive: list[dict], networks: dict[str, list[dict]] | None = None) -> None:
+    """Per class, factor and term: the mean pull over the drives that have the class, and
+    how many pull in; then the same at each network's depth (``networks``: name -> per drive)."""
+    print("\n| class x factor | " + " | ".join(f"{t}: mean pull, drives pulling in" for t in PULL_TERMS) + " |")
+    print("|---|" + "---|" * len(PULL_TERMS))
+    rows = [(f"{name} x{f}", per_drive, name, f) for _, name, factor in CLASS_PUSHES for f in pull_factors(factor)]
+    for ck, drives in (networks or {}).items():
+        for _, name, _ in CLASS_PUSHES:
+            ratios = [d[name]["ratio"] for d in drives if name in d]
+            if ratios:
+                rows.append((f"{name} at {ck} (x{np.median(ratios):.2f})", drives, name, 1.0))
+    for label, drives, name, f in rows:
+        have = [d[name] for d in drives if name in d]
+        cells = []
+        for t in PULL_TERMS:
+            v = [d[str(f)][t] for d in have if t in d[str(f)]]
+            cells.append(f"{np.mean(v):+.2e}, {sum(x > 0 for x in v)}/{len(v)}" if v else "-")
+        print(f"| {label} | " + " | ".join(cells) + " |")
 
 
 def judge(per_drive: list[dict]) -> tuple[dict, list]:
@@ -69,6 +139,10 @@ def main(argv=None) -> None:
     p.add_argument("--cars", action="store_true", help="moving cars in the streets (default: static streets)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="an ObjectiveConfig field, e.g. --set point_error=metric (repeatable)")
+    p.add_argument("--pull", action="store_true",
+                   help="also which way each term moves the poles' and the cars' depth (slower)")
+    p.add_argument("--checkpoint", action="append", default=[], metavar="WORKDIR",
+                   help="with --pull, also the pull at this trained network's depth (repeatable)")
     p.add_argument("--json", help="also write every drive's values, the counts and the cases here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
@@ -79,6 +153,15 @@ def main(argv=None) -> None:
         config = override(ObjectiveConfig(), args.set) if args.set else ObjectiveConfig()
     except ValueError as e:
         p.error(f"argument --set: {e}")
+    if args.checkpoint and not args.pull:
+        p.error("argument --checkpoint: needs --pull (the pull at a network's depth)")
+    networks = {}
+    for ck in args.checkpoint:
+        try:
+            model, params, run, _ = load_trained(ck)
+        except ValueError as e:
+            p.error(f"argument --checkpoint: {e}")
+        networks[ck] = (model, params, run)
     world = {} if args.cars else {"cars_ahead": 0, "cars_oncoming": 0}
     drives = make_split("val", SplitSpec(args.drives, args.frames, H, W), motion=args.motion, **world)
     t0 = time.perf_counter()
@@ -95,10 +178,20 @@ def main(argv=None) -> None:
     print(f"\n{len(cases)} cases" + (":" if cases else " (every term above its truth on every drive)"))
     for d, n, t, v, truth in cases:
         print(f"  drive {d} ({drives[d].config.trajectory}): {t} at {n} {v:.5g} <= truth {truth:.5g}")
+    pull, at_networks = None, {}
+    if args.pull:
+        t0 = time.perf_counter()
+        pull = [drive_pull(d, args.snippets, config) for d in tqdm(drives, desc="pull", disable=args.no_progress)]
+        for ck, (model, params, run) in networks.items():
+            at_networks[ck] = [drive_pull(d, args.snippets, run.loss, network=(model, params))
+                               for d in tqdm(drives, desc=ck, disable=args.no_progress)]
+        print(f"\nPull on each class's depth, {time.perf_counter() - t0:.0f} s (positive: descent brings it nearer)")
+        print_pull(pull, at_networks)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({"args": vars(args), "per_drive": per_drive, "counts": counts,
-                                               "drives_with": present, "cases": [list(c) for c in cases]}, indent=1))
+                                               "drives_with": present, "cases": [list(c) for c in cases],
+                                               "pull": pull, "pull_at": at_networks}, indent=1))
 
 
 if __name__ == "__main__":

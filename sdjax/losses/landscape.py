@@ -8,7 +8,8 @@ and the depth map blurred (a trained network's depth is both: its range narrower
 truth's, its edges smeared), the pixels of one class pushed back (the thin poles and the cars
 a trained network puts too far), the identity warp (no motion), and a velocity error along
 each of the six pose axes, at two sizes. ``landscape`` evaluates every term of ``objective`` at
-each probe. The landscape tests (``tests/losses/test_landscape.py``) and
+each probe; ``class_pull`` gives each term's gradient on one class's depth (which way a
+term moves it). The landscape tests (``tests/losses/test_landscape.py``) and
 ``experiments/landscapes.py`` (many drives, each judged on its own) read them.
 """
 
@@ -151,6 +152,54 @@ def landscape(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, semant
 
     values = jax.device_get(_evaluator(config)(images, D, T, semantics, K))
     return {n: {k: np.asarray(v[i]) for k, v in values.items()} for i, n in enumerate(names)}
+
+
+#: Terms ``class_pull`` differentiates (L_road sees no class but the road's).
+PULL_TERMS = ("img", "ss", "3d", "smooth")
+
+
+def class_pull(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, semantics: ArrayLike, K: ArrayLike, *,
+               label: int, factors: tuple[float, ...], config: ObjectiveConfig = ObjectiveConfig()
+               ) -> dict[float, dict[str, np.ndarray]]:
+    """Which way each term moves one class's depth: ``factor -> {term: [N] per snippet}``.
+
+    With every pixel labelled ``label`` at ``factor`` times its true depth (capped at
+    ``FAR_M``; the rest of the scene at the truth, as in the class probes), the derivative
+    of each weighted term (``config``'s weights, ``PULL_TERMS``) with respect to the log
+    depth of those pixels, summed over them in all three frames. Positive: gradient descent
+    brings the class nearer; at ``factor`` 1, a term with a negative value pushes the truth
+    away. Where the landscape asks whether the truth is lowest, this asks what a network
+    that has the class too far is told locally.
+
+    Args: as ``landscape``; ``label`` a trainId (e.g. ``semantics.POLE``).
+    """
+    c = Contract("class_pull")
+    images = c.floating("images", images, "n 3 h w 3")
+    depths = c.floating("depths", depths, "n 3 h w", like=images)
+    T_src_tgt = c.floating("T_src_tgt", T_src_tgt, "n 2 4 4", like=images)
+    semantics = c.integer("semantics", semantics, "n 3 h w")
+    K = c.floating("K", K, "n 3 3", like=images)
+    host, mask = np.asarray(depths), np.asarray(semantics) == label
+    out = {}
+    for factor in factors:
+        D = jnp.asarray(np.where(mask, np.minimum(host * factor, FAR_M), host).astype(host.dtype))
+        grads = jax.device_get(_pull(config)(images, D, T_src_tgt, semantics, K))
+        out[factor] = {t: np.sum(np.where(mask, g * np.asarray(D), 0.0), axis=(1, 2, 3)) for t, g in grads.items()}
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _pull(config: ObjectiveConfig):
+    """``{term: d(weight * term)/dD}`` per snippet, jitted once per config (and shape)."""
+    terms = [t for t in PULL_TERMS if t in config.terms]
+
+    def run(images, D, T, semantics, K):
+        def grads(im, d, tt, lab, k):
+            return {t: jax.grad(lambda dd: config.weight(t) * objective(im, dd, tt, lab, k, key=None,  # noqa: B023
+                                                                        config=config)[1][t])(d) for t in terms}
+        return jax.vmap(grads)(images, D, T, semantics, K)
+
+    return jax.jit(run)
 
 
 @functools.lru_cache(maxsize=8)

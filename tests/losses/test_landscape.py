@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from sdjax import losses as L
+from sdjax import semantics as sem
 from sdjax.data.synthetic.dataset import SyntheticDrive
 from sdjax.losses import landscape as LS
 from sdjax.losses.landscape import AXES, CLASS_PUSHES, RANGES, SCALES
@@ -222,3 +223,27 @@ def test_the_class_probes_push_only_their_class_and_only_where_it_is():
     assert "poles x2.3" not in LS.probes(D, T)  # without labels, no class probes
     with pytest.raises(ValueError, match="semantics must have the depths' shape"):
         LS.probes(D, T, semantics=labels[:, :2])
+
+
+@pytest.mark.float64
+def test_class_pull_is_the_derivative_in_log_depth_of_each_weighted_term():
+    # Against central differences of each term with every pole pixel's depth scaled by
+    # exp(+-eps), in float64. The auto-mask gates L_3D and L_ss by stop_gradient (the pull
+    # is the training gradient, not the slope of the value): off here, so the two agree.
+    # At the truth L_3D's L1 point error sits at its kink on consistent pixels: not there.
+    s = {k: np.asarray(v, np.float64) if np.asarray(v).dtype.kind == "f" else v for k, v in snippets().items()}
+    cfg = L.ObjectiveConfig(automask_scope="img")
+    pull = LS.class_pull(**s, label=sem.POLE, factors=(1.0, 2.3), config=cfg)
+    assert set(pull) == {1.0, 2.3} and set(pull[2.3]) == set(LS.PULL_TERMS)
+    pole = np.asarray(s["semantics"]) == sem.POLE
+    f = jax.jit(jax.vmap(lambda im, d, t, lab, k: L.objective(im, d, t, lab, k, key=None, config=cfg)[1]))
+    eps = 1e-6
+    for factor in (1.0, 2.3):
+        pushed = np.where(pole, np.minimum(s["depths"] * factor, LS.FAR_M), s["depths"])
+        up, down = (f(s["images"], np.where(pole, pushed * np.exp(e), pushed), s["T_src_tgt"], s["semantics"], s["K"])
+                    for e in (eps, -eps))
+        for term in ("img", "ss", "3d") if factor != 1.0 else ("img", "ss"):
+            slope = cfg.weight(term) * (np.asarray(up[term]) - np.asarray(down[term])) / (2 * eps)
+            np.testing.assert_allclose(pull[factor][term], slope, rtol=1e-3, atol=1e-9, err_msg=f"{term} x{factor}")
+    # Pushed back, the poles are pulled in by L_img on every snippet.
+    assert np.all(pull[2.3]["img"] > 0)
