@@ -60,7 +60,8 @@ def pull_factors(factor: float) -> tuple[float, ...]:
     return 1.0, round((1.0 + factor) / 2, 3), factor
 
 
-def drive_pull(drive, snippets: int, config: ObjectiveConfig, *, network=None) -> dict[str, dict[str, dict[str, float]]]:
+def drive_pull(drive, snippets: int, config: ObjectiveConfig, *,
+               network=None) -> dict[str, dict[str, dict[str, float]]]:
     """``class name -> {factor: {term: mean pull over the drive's snippets}}``, for the classes the drive has.
 
     ``network``: ``(model, params)``: the pull at its depth (factor 1 only, key ``"1.0"``),
