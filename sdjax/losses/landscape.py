@@ -125,6 +125,15 @@ def probes(depths: ArrayLike, T_src_tgt: ArrayLike, *, semantics: ArrayLike | No
     return out
 
 
+def _snippets(fn: str, images, depths, T_src_tgt, semantics, K):
+    """The snippets' arrays checked at ``fn``'s door (shapes as ``landscape`` documents)."""
+    c = Contract(fn)
+    images = c.floating("images", images, "n 3 h w 3")
+    return (images, c.floating("depths", depths, "n 3 h w", like=images),
+            c.floating("T_src_tgt", T_src_tgt, "n 2 4 4", like=images), c.integer("semantics", semantics, "n 3 h w"),
+            c.floating("K", K, "n 3 3", like=images))
+
+
 def landscape(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, semantics: ArrayLike, K: ArrayLike, *,
               config: ObjectiveConfig = ObjectiveConfig()) -> dict[str, dict[str, np.ndarray]]:
     """Every term of ``objective`` at every probe of a batch of snippets with their true
@@ -139,12 +148,7 @@ def landscape(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, semant
       config: the objective's settings (``key=None``: the auto-mask's tie-break off, so the
         values are deterministic).
     """
-    c = Contract("landscape")
-    images = c.floating("images", images, "n 3 h w 3")
-    depths = c.floating("depths", depths, "n 3 h w", like=images)
-    T_src_tgt = c.floating("T_src_tgt", T_src_tgt, "n 2 4 4", like=images)
-    semantics = c.integer("semantics", semantics, "n 3 h w")
-    K = c.floating("K", K, "n 3 3", like=images)
+    images, depths, T_src_tgt, semantics, K = _snippets("landscape", images, depths, T_src_tgt, semantics, K)
     named = probes(depths, T_src_tgt, semantics=semantics)
     names = list(named)
     D = jnp.stack([named[n][0] for n in names])
@@ -173,12 +177,7 @@ def class_pull(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, seman
 
     Args: as ``landscape``; ``label`` a trainId (e.g. ``semantics.POLE``).
     """
-    c = Contract("class_pull")
-    images = c.floating("images", images, "n 3 h w 3")
-    depths = c.floating("depths", depths, "n 3 h w", like=images)
-    T_src_tgt = c.floating("T_src_tgt", T_src_tgt, "n 2 4 4", like=images)
-    semantics = c.integer("semantics", semantics, "n 3 h w")
-    K = c.floating("K", K, "n 3 3", like=images)
+    images, depths, T_src_tgt, semantics, K = _snippets("class_pull", images, depths, T_src_tgt, semantics, K)
     host, mask = np.asarray(depths), np.asarray(semantics) == label
     out = {}
     for factor in factors:

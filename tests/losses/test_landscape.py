@@ -247,3 +247,10 @@ def test_class_pull_is_the_derivative_in_log_depth_of_each_weighted_term():
             np.testing.assert_allclose(pull[factor][term], slope, rtol=1e-3, atol=1e-9, err_msg=f"{term} x{factor}")
     # Pushed back, the poles are pulled in by L_img on every snippet.
     assert np.all(pull[2.3]["img"] > 0)
+
+
+def test_class_pull_names_a_bad_argument():
+    s = snippets()
+    with pytest.raises(ValueError, match="class_pull: argument `depths`"):
+        LS.class_pull(s["images"], s["depths"][:, :2], s["T_src_tgt"], s["semantics"], s["K"], label=sem.POLE,
+                      factors=(1.0,))
