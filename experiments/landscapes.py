@@ -73,12 +73,12 @@ def drive_pull(drive, snippets: int, config: ObjectiveConfig, *,
         geometry["depths"] = scaled_depths(*network, geometry)
     out = {}
     for label, name, factor in CLASS_PUSHES:
-        if np.any(geometry["semantics"] == label):
+        mask = geometry["semantics"] == label
+        if np.any(mask):
             factors = (1.0,) if network is not None else pull_factors(factor)
             pulls = class_pull(**geometry, label=label, factors=factors, config=config)
             out[name] = {str(f): {t: float(np.mean(v)) for t, v in terms.items()} for f, terms in pulls.items()}
             if network is not None:
-                mask = geometry["semantics"] == label
                 out[name]["ratio"] = float(np.median(geometry["depths"][mask] / truth[mask]))
     return out
 

@@ -66,6 +66,11 @@ def _blurred(D: np.ndarray, sigma: float) -> np.ndarray:
     return np.exp(out).reshape(D.shape).astype(D.dtype)
 
 
+def _pushed_back(D: np.ndarray, mask: np.ndarray, factor: float) -> np.ndarray:
+    """``D`` with the pixels of ``mask`` at ``factor`` times their depth, capped at ``FAR_M``."""
+    return np.where(mask, np.minimum(D * factor, FAR_M), D).astype(D.dtype)
+
+
 def true_geometry(snippets) -> dict[str, np.ndarray]:
     """``landscape``'s inputs from snippets of the synthetic world (``SyntheticDrive[j]``
     dicts): ``images``, ``depths`` (the sky at ``FAR_M``, the depth network's ceiling; the
@@ -113,8 +118,7 @@ def probes(depths: ArrayLike, T_src_tgt: ArrayLike, *, semantics: ArrayLike | No
             raise ValueError(f"probes: semantics must have the depths' shape {host.shape}, got {labels.shape}")
         for label, name, factor in CLASS_PUSHES:
             if np.any(labels == label):
-                out[f"{name} x{factor}"] = (jnp.asarray(np.where(labels == label, np.minimum(host * factor, FAR_M),
-                                                                 host).astype(host.dtype)), T)
+                out[f"{name} x{factor}"] = (jnp.asarray(_pushed_back(host, labels == label, factor)), T)
     out["identity warp"] = (D, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), T.shape))
     for size_name, sizes in (("large", LARGE), ("small", SMALL)):
         for i, axis in enumerate(AXES):
@@ -181,9 +185,10 @@ def class_pull(images: ArrayLike, depths: ArrayLike, T_src_tgt: ArrayLike, seman
     host, mask = np.asarray(depths), np.asarray(semantics) == label
     out = {}
     for factor in factors:
-        D = jnp.asarray(np.where(mask, np.minimum(host * factor, FAR_M), host).astype(host.dtype))
+        D = _pushed_back(host, mask, factor)
         grads = jax.device_get(_pull(config)(images, D, T_src_tgt, semantics, K))
-        out[factor] = {t: np.sum(np.where(mask, g * np.asarray(D), 0.0), axis=(1, 2, 3)) for t, g in grads.items()}
+        # d/d log D = D d/dD, summed over the class's pixels.
+        out[factor] = {t: np.sum(np.where(mask, g * D, 0.0), axis=(1, 2, 3)) for t, g in grads.items()}
     return out
 
 
@@ -193,6 +198,9 @@ def _pull(config: ObjectiveConfig):
     terms = [t for t in PULL_TERMS if t in config.terms]
 
     def run(images, D, T, semantics, K):
+        # One jax.grad per term. A jax.jacrev of all terms at once (one forward pass) gave
+        # a different L_img gradient under this vmap, not matching a loop over snippets or
+        # finite differences (not investigated); the per-term gradients match both.
         def grads(im, d, tt, lab, k):
             return {t: jax.grad(lambda dd: config.weight(t) * objective(im, dd, tt, lab, k, key=None,  # noqa: B023
                                                                         config=config)[1][t])(d) for t in terms}
