@@ -5,3 +5,8 @@ Learning for Monocular Depth and Ego-Motion Estimation*.
 """
 
 __version__ = "0.1.0"
+
+from sdjax import _xla_cpu
+
+# Before any computation starts JAX's CPU backend: see sdjax._xla_cpu.
+_xla_cpu.apply()

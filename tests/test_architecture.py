@@ -18,6 +18,7 @@ GROUND = {"_checks", "_native", "errors", "hostmem", "outputs", "semantics", "vi
 #: What each top-level part of sdjax may import (besides itself): the floors of docs/architecture.md.
 ALLOWED = {
     "_checks": set(), "_native": set(), "errors": set(), "hostmem": set(), "semantics": set(), "visual": set(),
+    "_xla_cpu": set(),
     "outputs": {"errors"},
     "geometry": {"_checks"},
     "sampling": {"_checks"},
@@ -31,7 +32,7 @@ ALLOWED = {
     "jobs": GROUND | {"geometry", "sampling", "losses", "models", "data", "config", "evaluation", "train"},
     "cli": GROUND | {"data", "config", "evaluation", "train", "jobs"},
     "__main__": {"cli"},
-    "(root)": set(),
+    "(root)": {"_xla_cpu"},  # applied on import, before JAX starts its backend
 }
 
 

@@ -198,9 +198,9 @@ def _pull(config: ObjectiveConfig):
     terms = [t for t in PULL_TERMS if t in config.terms]
 
     def run(images, D, T, semantics, K):
-        # One jax.grad per term. A jax.jacrev of all terms at once (one forward pass) gave
-        # a different L_img gradient under this vmap, not matching a loop over snippets or
-        # finite differences (not investigated); the per-term gradients match both.
+        # One jax.grad per term: the training form of the gradient. A jax.jacrev of all
+        # terms at once (one forward pass) is what XLA:CPU's YNN reduce fusions got wrong
+        # (zero rows; sdjax._xla_cpu turns them off).
         def grads(im, d, tt, lab, k):
             return {t: jax.grad(lambda dd: config.weight(t) * objective(im, dd, tt, lab, k, key=None,  # noqa: B023
                                                                         config=config)[1][t])(d) for t in terms}

@@ -1,0 +1,70 @@
+"""The XLA:CPU workaround (``sdjax._xla_cpu``): jitted Jacobians of a warp are right."""
+
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sdjax import _xla_cpu
+from sdjax import sampling
+
+
+def _warp_terms(H, W):
+    """Two outputs of a depth map ``[H, W]``: a warped image's L1 error, the mean square depth."""
+    rng = np.random.default_rng(0)
+    images = jnp.asarray(rng.uniform(size=(2, H, W, 3)), jnp.float32)
+    target = jnp.asarray(rng.uniform(size=(H, W, 3)), jnp.float32)
+    depth = jnp.asarray(rng.uniform(3, 30, size=(H, W)), jnp.float32)
+    grid = jnp.stack(jnp.meshgrid(jnp.arange(W, dtype=jnp.float32), jnp.arange(H, dtype=jnp.float32)), -1)
+    shift = jnp.asarray([[-20.0, 5.0], [20.0, -5.0]])
+
+    def f(d):
+        warped = jax.vmap(lambda im, s: sampling.bilinear(im, grid + s / d[..., None])[0])(images, shift)
+        return {"a": jnp.mean(d * d), "b": jnp.mean(jnp.abs(target - warped))}
+
+    return f, depth
+
+
+def test_jitted_jacobian_of_a_warp_equals_each_outputs_gradient():
+    # 64 x 208 (the main job's size): without the workaround jaxlib 0.10.2 returns zeros
+    # for output "b"'s row here.
+    f, depth = _warp_terms(64, 208)
+    jac = jax.jit(jax.jacrev(f))(depth)
+    for name in ("a", "b"):
+        grad = jax.grad(lambda d: f(d)[name])(depth)  # noqa: B023
+        assert float(jnp.max(jnp.abs(grad))) > 0
+        np.testing.assert_allclose(jac[name], grad, rtol=1e-4, atol=1e-5 * float(jnp.max(jnp.abs(grad))),
+                                   err_msg=name)
+
+
+@pytest.mark.parametrize("flags, version, expected", [
+    ("", "0.10.2", _xla_cpu.FLAG),
+    ("--xla_backend_optimization_level=0", "0.9.0", f"--xla_backend_optimization_level=0 {_xla_cpu.FLAG}"),
+    ("--xla_cpu_experimental_ynn_fusion_type=", "0.10.2", "--xla_cpu_experimental_ynn_fusion_type="),
+    ("", "0.8.3", ""),
+    ("", "unknown", ""),
+])
+def test_the_flag_is_added_only_where_wanted_and_known(flags, version, expected):
+    assert _xla_cpu.flags_with_workaround(flags, version) == expected
+
+
+def _import_sdjax(code_before: str, **env) -> subprocess.CompletedProcess:
+    environ = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "SDJAX_YNN_REDUCE")} | env
+    code = (f"import os, warnings; warnings.simplefilter('always'); import jax\n{code_before}\nimport sdjax; "
+            "print(repr(os.environ.get('XLA_FLAGS', '')))")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ, check=True)
+
+
+def test_import_sets_the_flag_and_respects_the_opt_out():
+    assert _xla_cpu.FLAG in _import_sdjax("").stdout
+    assert _xla_cpu.FLAG not in _import_sdjax("", SDJAX_YNN_REDUCE="1").stdout
+
+
+def test_import_after_the_backend_started_warns():
+    got = _import_sdjax("jax.numpy.ones(2).sum()")
+    assert _xla_cpu.FLAG not in got.stdout
+    assert "CPU backend started before sdjax was imported" in got.stderr
