@@ -45,7 +45,7 @@ import numpy as np
 
 from sdjax.config import load_config
 from sdjax.data.pipeline import SyntheticSource
-from sdjax import hostmem
+from sdjax import _xla_cpu, hostmem
 from sdjax.losses import native
 from sdjax.models import onednn
 from sdjax.models.layers import describe_impl, resolve_impl
@@ -228,9 +228,10 @@ def main() -> None:
     calls = ", ".join(f"{n} {k}" for k, n in rows[0]["onednn_calls"].items()) or "none"
     print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s; "
           f"convolutions: {describe_impl(cfg.runtime.conv_impl)} (conv_impl={cfg.runtime.conv_impl!r}); "
-          f"oneDNN kernels in the compiled step: {calls}; L_ss distance: {native.status(cfg.runtime.ss_impl)}; {memory}\n")
+          f"oneDNN kernels in the compiled step: {calls}; L_ss distance: {native.status(cfg.runtime.ss_impl)}; {memory}; "
+          f"{_xla_cpu.status()}\n")
     result = {"device": where, "config": args.config, "set": args.set, "conv_impl": impl, "host_memory": memory,
-              "ss_impl": native.status(cfg.runtime.ss_impl),
+              "ss_impl": native.status(cfg.runtime.ss_impl), "xla_cpu": _xla_cpu.status(),
               "peak_gflops": peak, "results": rows}
     print(markdown([result]))
     if args.json:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import os
 import warnings
 
-__all__ = ["FLAG", "apply", "flags_with_workaround"]
+__all__ = ["FLAG", "apply", "flags_with_workaround", "status"]
 
 #: What is added to ``XLA_FLAGS``.
 FLAG = "--xla_cpu_experimental_ynn_fusion_type=-reduce"
@@ -65,3 +65,11 @@ def apply() -> bool:
         return False
     os.environ["XLA_FLAGS"] = new
     return True
+
+
+def status() -> str:
+    """One line for a run's header: whether this process's XLA flags turn the fusions off."""
+    if FLAG in os.environ.get("XLA_FLAGS", ""):
+        return "YNN reduce fusions: off (sdjax._xla_cpu)"
+    why = f"{_OPT_OUT}=1" if os.environ.get(_OPT_OUT) == "1" else "XLA_FLAGS as given"
+    return f"YNN reduce fusions: XLA's default ({why}; see sdjax._xla_cpu)"

@@ -14,7 +14,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "sdjax"
 
-GROUND = {"_checks", "_native", "errors", "hostmem", "outputs", "semantics", "visual"}
+GROUND = {"_checks", "_native", "_xla_cpu", "errors", "hostmem", "outputs", "semantics", "visual"}
 #: What each top-level part of sdjax may import (besides itself): the floors of docs/architecture.md.
 ALLOWED = {
     "_checks": set(), "_native": set(), "errors": set(), "hostmem": set(), "semantics": set(), "visual": set(),

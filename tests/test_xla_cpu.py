@@ -68,3 +68,11 @@ def test_import_after_the_backend_started_warns():
     got = _import_sdjax("jax.numpy.ones(2).sum()")
     assert _xla_cpu.FLAG not in got.stdout
     assert "CPU backend started before sdjax was imported" in got.stderr
+
+
+def test_status_says_whether_the_flag_is_set(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", _xla_cpu.FLAG)
+    assert _xla_cpu.status() == "YNN reduce fusions: off (sdjax._xla_cpu)"
+    monkeypatch.setenv("XLA_FLAGS", "")
+    monkeypatch.setenv("SDJAX_YNN_REDUCE", "1")
+    assert _xla_cpu.status().startswith("YNN reduce fusions: XLA's default (SDJAX_YNN_REDUCE=1;")

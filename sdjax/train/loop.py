@@ -41,7 +41,7 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from sdjax import hostmem
+from sdjax import _xla_cpu, hostmem
 from sdjax.config import TrainConfig, from_dict, identity, to_dict
 from sdjax.data.pipeline import Prefetcher, make_source
 from sdjax.errors import ArgumentError
@@ -307,7 +307,8 @@ def train(config: TrainConfig, workdir: str | Path, *, show_progress: bool = Tru
             print(f"sdjax train: {config.map_free_changes()}")
         if is_primary():
             print(f"sdjax train: convolutions: {describe_impl(config.runtime.conv_impl)}; "
-                  f"L_ss distance: {native.status(config.runtime.ss_impl)}; {hostmem.status()}", flush=True)
+                  f"L_ss distance: {native.status(config.runtime.ss_impl)}; {hostmem.status()}; "
+                  f"{_xla_cpu.status()}", flush=True)
         with lock:
             return _train(config, workdir, show_progress=show_progress, source=source, init_from=init_from,
                           stop=stop)
