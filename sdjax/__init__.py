@@ -8,5 +8,5 @@ __version__ = "0.1.0"
 
 from sdjax import _xla_cpu
 
-# Before any computation starts JAX's CPU backend: see sdjax._xla_cpu.
+# Before any computation starts JAX's CPU backend (SDJAX_YNN_REDUCE=0 only): see sdjax._xla_cpu.
 _xla_cpu.apply()

@@ -200,7 +200,7 @@ def _pull(config: ObjectiveConfig):
     def run(images, D, T, semantics, K):
         # One jax.grad per term: the training form of the gradient. A jax.jacrev of all
         # terms at once (one forward pass) is what XLA:CPU's YNN reduce fusions got wrong
-        # (zero rows; sdjax._xla_cpu turns them off).
+        # (zero rows; SDJAX_YNN_REDUCE=0 turns them off: sdjax._xla_cpu).
         def grads(im, d, tt, lab, k):
             return {t: jax.grad(lambda dd: config.weight(t) * objective(im, dd, tt, lab, k, key=None,  # noqa: B023
                                                                         config=config)[1][t])(d) for t in terms}
