@@ -219,7 +219,7 @@ def main() -> None:
         p.error(f"--config / --set: {e}")
     if not args.no_huge_pages:
         hostmem.reexec()
-    memory = hostmem.status()
+    memory, xla_cpu = hostmem.status(), _xla_cpu.status()
     device = jax.devices()[0]
     peak = args.peak_gflops or (_cpu_peak_gflops() if device.platform == "cpu" else float("nan"))
     rows = [bench(cfg, b, args.steps, args.infer_runs, peak) for b in args.batch]
@@ -229,9 +229,9 @@ def main() -> None:
     print(f"{args.config} at {args.height}x{args.width} on {where}; fp32 peak {peak:.0f} GFLOP/s; "
           f"convolutions: {describe_impl(cfg.runtime.conv_impl)} (conv_impl={cfg.runtime.conv_impl!r}); "
           f"oneDNN kernels in the compiled step: {calls}; L_ss distance: {native.status(cfg.runtime.ss_impl)}; {memory}; "
-          f"{_xla_cpu.status()}\n")
+          f"{xla_cpu}\n")
     result = {"device": where, "config": args.config, "set": args.set, "conv_impl": impl, "host_memory": memory,
-              "ss_impl": native.status(cfg.runtime.ss_impl), "xla_cpu": _xla_cpu.status(),
+              "ss_impl": native.status(cfg.runtime.ss_impl), "xla_cpu": xla_cpu,
               "peak_gflops": peak, "results": rows}
     print(markdown([result]))
     if args.json:

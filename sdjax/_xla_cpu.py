@@ -28,7 +28,6 @@ run is not a reason to change every run's program.
 
 from __future__ import annotations
 
-import importlib.metadata
 import os
 import sys
 import warnings
@@ -60,6 +59,8 @@ def apply() -> bool:
     installs its signal handlers before JAX loads."""
     if os.environ.get(_OPT_IN) != "0":
         return False
+    import importlib.metadata  # here, not at the top: ~25 ms that an import without the opt-in need not pay
+
     old = os.environ.get("XLA_FLAGS", "")
     try:
         version = importlib.metadata.version("jaxlib")
@@ -72,10 +73,11 @@ def apply() -> bool:
     if bridge is not None and bridge.backends_are_initialized() and "cpu" in bridge.backends():
         warnings.warn(f"sdjax: JAX's CPU backend started before sdjax was imported, so {FLAG} (a workaround for "
                       "wrong jit(jacrev) derivatives, sdjax._xla_cpu) is not in effect; import sdjax first or set it "
-                      f"in XLA_FLAGS", RuntimeWarning, stacklevel=3)
+                      "in XLA_FLAGS", RuntimeWarning, stacklevel=3)
         return False
     os.environ["XLA_FLAGS"] = new
     return True
+
 
 def status() -> str:
     """One line for a run's header: whether this process's XLA flags turn the fusions off."""
