@@ -7,6 +7,10 @@ odometry sequence 04, a straight road with ground-truth poses). No semantic maps
 them, so every run is map-free (``data.semantics=none``). Rows, each trained one per seed:
 
 * **constant depth** (median-scaled) and **Mean Odom.**: the trivial baselines;
+* **row prior**: a depth that varies only with the image row, each row the median LiDAR
+  depth at that height (``sdjax.jobs.clips.row_prior``), from the clip's own LiDAR (an
+  oracle for anything that learned only the road's profile) and from the other clip's
+  (that profile carried over): what the cross-clip rows must beat to have learned more;
 * **sim-to-real**: ``synthetic_small`` map-free (the main job's budget), never shown a real
   frame; the synthetic camera already has KITTI's normalised intrinsics (fx = 0.58 W,
   fy = 1.92 H, the principal point at the centre), its 1.65 m height and, at 64 x 208,
@@ -150,9 +154,12 @@ def _stats(values):
     return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
 
 
-def table(results: dict, baselines: dict, clips: dict, seeds, *, finetune_lr: float | None = None) -> tuple[str, dict]:
+def table(results: dict, baselines: dict, clips: dict, seeds, *, finetune_lr: float | None = None,
+          row_priors: dict | None = None) -> tuple[str, dict]:
     """The markdown table and its numbers: a row per run kind (mean ± std over seeds, how
-    many seeds beat the baseline) and the baselines; ``finetune_lr`` labels the fine-tuned rows."""
+    many seeds beat the baseline) and the baselines; ``finetune_lr`` labels the fine-tuned
+    rows; ``row_priors`` (``{"own": {clip: scores}, "other": {clip: scores}}``, from
+    ``row_priors``) adds the row-prior baselines' rows."""
     labels = {"sim": "sim-to-real (synthetic only)"}
     for c in clips:
         labels[f"scratch_{c}"] = f"fit to {c}, from scratch"
@@ -170,6 +177,12 @@ def table(results: dict, baselines: dict, clips: dict, seeds, *, finetune_lr: fl
     for c, k in cols:
         base_row.append(f"{baselines[c][k]:.3f}")
     lines.append("| " + " | ".join(base_row) + " |")
+    prior_labels = {"own": "row prior, the clip's own LiDAR (an oracle)", "other": "row prior, the other clip's LiDAR"}
+    for which, label in prior_labels.items():
+        if row_priors and which in row_priors:
+            got = row_priors[which]
+            lines.append("| " + " | ".join([label, "-"] + [f"{got[c][k]:.3f}" if c in got else "-" for c, k in cols])
+                         + " |")
     for key, label in labels.items():
         kind, _, clip = key.partition("_")
         names = [f"sim_s{s}" if kind == "sim" else f"fit_{clip}_{kind}_s{s}" for s in seeds]
@@ -193,6 +206,16 @@ def table(results: dict, baselines: dict, clips: dict, seeds, *, finetune_lr: fl
         rows[key] = numbers
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines), rows
+
+
+def row_priors(clips: dict, gts: dict) -> dict:
+    """The row-prior baselines of every clip: from its own LiDAR (``"own"``) and from the
+    other clips' LiDAR pooled (``"other"``; with one clip, none)."""
+    out = {"own": {c: C.row_prior(clip, gts[c], gts[c]) for c, clip in clips.items()}}
+    if len(clips) > 1:
+        out["other"] = {c: C.row_prior(clip, gts[c], [g for o in clips if o != c for g in gts[o]])
+                        for c, clip in clips.items()}
+    return out
 
 
 def curve_figure(path: Path, results: dict, baselines: dict, clips: dict, seeds) -> Path:
@@ -289,6 +312,7 @@ def main(argv=None) -> int:
     figures = workdir / "figures"
     baselines = {c: C.constant_depth(clip, gts[c], figure=figures / f"constant_{c}.png") for c, clip in clips.items()}
     baselines |= {f"{c}_pose": C.mean_odometry(clip) for c, clip in clips.items() if clip.has_poses()}
+    priors = row_priors(clips, gts)
     results_dir = workdir / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
     for name, kind, clip, seed in run_names(list(clips), args.seeds, args.only):
@@ -305,10 +329,10 @@ def main(argv=None) -> int:
                       name=name)
             out.write_text(json.dumps(r | {"setting": setting(kind, args)}, indent=2))
     results = {p.stem: json.loads(p.read_text()) for p in sorted(results_dir.glob("*.json"))}
-    text, rows = table(results, baselines, clips, args.seeds, finetune_lr=args.finetune_lr)
+    text, rows = table(results, baselines, clips, args.seeds, finetune_lr=args.finetune_lr, row_priors=priors)
     curve_figure(figures / "learning_curve.png", results, baselines, clips, args.seeds)
-    (workdir / "real_clips.json").write_text(json.dumps({"rows": rows, "baselines": baselines, "runs": results},
-                                                        indent=2))
+    (workdir / "real_clips.json").write_text(json.dumps({"rows": rows, "baselines": baselines, "row_priors": priors,
+                                                         "runs": results}, indent=2))
     minutes = [r["train_minutes"] for r in results.values() if r.get("train_minutes") is not None]
     text += (f"\n\nTraining: {len(minutes)} runs, {sum(minutes):.0f} min in all "
              f"({args.fit_steps} steps a fit, {args.sim_steps} a sim-to-real run, {args.height}x{args.width}).")

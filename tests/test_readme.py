@@ -69,16 +69,26 @@ def test_the_real_clip_table_is_the_one_its_results_files_give():
                 (label, column, cell)
 
 
-def test_the_real_clip_prose_states_the_cross_clip_gains_of_its_results_file():
-    """The sentence under the real-clip table: how far below the constant depth sequence 04's
-    fits score on drive 0009, on the rows' means and over their seeds."""
+def test_the_real_clip_prose_states_the_cross_clip_gains_and_the_row_priors_of_its_results_file():
+    """The sentences under the real-clip table: how far below the constant depth the fits
+    from scratch score on the other clip (sequence 04's on drive 0009 over its seeds and
+    from sim-to-real too), and the row priors they are read against."""
     import json
 
     numbers = json.loads((README.parent / "docs" / "real_clips" / "real_clips.json").read_text())
-    constant = numbers["baselines"]["drive_0009"]["abs_rel"]
-    rows = [r["drive_0009/abs_rel"] for k, r in numbers["rows"].items() if k.endswith("_odometry_04")]
-    means = [100 * (1 - r["mean"] / constant) for r in rows]
-    seeds = [100 * (1 - v / constant) for r in rows for v in r["values"]]
-    assert len(rows) == 3
-    assert (f"by {min(means):.0f}-{max(means):.0f} % on the rows' means, the seeds {min(seeds):.0f}-{max(seeds):.0f} %"
-            in " ".join(README.read_text().split()))
+    rows, priors = numbers["rows"], numbers["row_priors"]
+    constant = {c: numbers["baselines"][c]["abs_rel"] for c in ("drive_0009", "odometry_04")}
+
+    def gain(row, clip):
+        return 100 * (1 - row[f"{clip}/abs_rel"]["mean"] / constant[clip])
+
+    city = rows["scratch_odometry_04"]["drive_0009/abs_rel"]
+    seeds = [100 * (1 - v / constant["drive_0009"]) for v in city["values"]]
+    prose = " ".join(README.read_text().split())
+    assert (f"score {gain(rows['scratch_drive_0009'], 'odometry_04'):.0f} % (0009 on 04) and "
+            f"{gain(rows['scratch_odometry_04'], 'drive_0009'):.0f} % (04 on 0009; seeds {min(seeds):.0f}-"
+            f"{max(seeds):.0f} %, from sim-to-real {gain(rows['fromsim_odometry_04'], 'drive_0009'):.0f} %)") in prose
+    road = rows["scratch_drive_0009"]["odometry_04/abs_rel"]["mean"]
+    assert f"({road:.3f}; the oracle {priors['own']['odometry_04']['abs_rel']:.3f})" in prose
+    assert (f"({city['mean']:.3f} against {priors['own']['drive_0009']['abs_rel']:.3f}; 04's profile carried over: "
+            f"{priors['other']['drive_0009']['abs_rel']:.3f})") in prose

@@ -91,6 +91,44 @@ def _ratios(kept, scaling: str) -> np.ndarray:
     return np.array([np.median(gt[m]) / np.median(pred[m]) for _, gt, pred, m in kept])
 
 
+def row_prior(gt_depths, shape: tuple[int, int], *, min_depth: float = 1e-3, max_depth: float = 80.0) -> np.ndarray:
+    """A depth map that varies only with the image row: the ground plane's profile as a baseline.
+
+    Row ``i`` of the ``[h, w]`` result is the median of every ground-truth depth in
+    ``(min_depth, max_depth)`` over ``gt_depths`` whose row falls in the ``i``-th of ``h``
+    equal bands of the image height (maps of other heights line up by the fraction of
+    their height); rows no ground truth reaches take the nearest rows' values (linear
+    between them, held at the ends). Scored with ``evaluate_depth`` (median scaling), it
+    shows what a predictor that knows nothing but each row's typical depth gets: the
+    clip's own LiDAR gives an oracle for such predictors, another clip's LiDAR a
+    transfer of the road's profile alone (``sdjax.jobs.clips.row_prior``).
+
+    Args:
+      gt_depths: ``[H_i, W_i]`` ground-truth depth maps in metres (0 where none).
+      shape: ``(h, w)`` of the result.
+      min_depth, max_depth: the ground truth used, as ``evaluate_depth`` keeps it.
+    """
+    h, w = (int(v) for v in shape)
+    if h < 1 or w < 1:
+        raise ValueError(f"row_prior: shape must be two positive sizes, got {tuple(shape)}")
+    bands: list[list[np.ndarray]] = [[] for _ in range(h)]
+    for i, gt in enumerate(gt_depths):
+        gt = np.asarray(gt, np.float64)
+        if gt.ndim != 2:
+            raise ValueError(f"row_prior: gt_depths[{i}] must be a [H, W] depth map, got shape {gt.shape}")
+        band = np.minimum(((np.arange(gt.shape[0]) + 0.5) * h / gt.shape[0]).astype(int), h - 1)
+        keep = (gt > min_depth) & (gt < max_depth)
+        for r in np.flatnonzero(keep.any(axis=1)):
+            bands[band[r]].append(gt[r][keep[r]])
+    have = np.array([bool(b) for b in bands])
+    if not have.any():
+        raise ValueError(f"row_prior: no ground truth in ({min_depth}, {max_depth}) m in any of the maps given")
+    profile = np.array([np.median(np.concatenate(b)) if b else np.nan for b in bands])
+    rows = np.arange(h)
+    profile = np.interp(rows, rows[have], profile[have])
+    return np.repeat(profile[:, None], w, axis=1).astype(np.float32)
+
+
 def scale_ratios(pred_depths, gt_depths, *, min_depth: float = 1e-3, max_depth: float = 80.0, crop: str = "garg",
                  scaling: str = "median", gt_max_depth: float | None = None) -> np.ndarray:
     """The ``[N]`` factors ``evaluate_depth`` multiplies each prediction by (same arguments):

@@ -14,7 +14,8 @@ Scoring follows the paper's protocols on what the clip has:
   Sim(3)-aligned trajectory against camera 2's ground truth over the clip's frames
   (KITTI's t_err/r_err need 100 m of trajectory: ``nan`` on a 50-frame clip).
 
-``constant_depth`` and ``mean_odometry`` are the two trivial baselines, scored alike.
+``constant_depth`` and ``mean_odometry`` are the two trivial baselines, scored alike;
+``row_prior`` a third for depth: each image row's typical LiDAR depth, nothing else.
 """
 
 from __future__ import annotations
@@ -152,7 +153,20 @@ def score_depth(model, params, clip: Clip, gts, *, size: tuple[int, int], figure
 
 def constant_depth(clip: Clip, gts, *, figure=None) -> dict:
     """The trivial baseline: one depth everywhere, median-scaled like a model."""
-    preds = [np.ones_like(g) for g in gts]
+    return _score_fixed(clip, [np.ones_like(g) for g in gts], gts, figure)
+
+
+def row_prior(clip: Clip, gts, profile_gts, *, figure=None) -> dict:
+    """The ground plane's profile as a baseline: on every LiDAR frame of ``clip`` (``gts``)
+    the depth map whose row is the median LiDAR depth of that band of the image in
+    ``profile_gts`` (``sdjax.evaluation.depth.row_prior``), median-scaled like a model.
+    ``profile_gts`` the clip's own ``gts``: an oracle for predictors that only know each
+    row's depth; another clip's: that clip's road profile carried over."""
+    priors = {shape: D.row_prior(profile_gts, shape) for shape in {np.shape(g) for g in gts}}
+    return _score_fixed(clip, [priors[np.shape(g)] for g in gts], gts, figure)
+
+
+def _score_fixed(clip: Clip, preds, gts, figure) -> dict:
     results = D.evaluate_depth(preds, gts, crop="garg", scaling="median")
     if figure:
         results["figure"] = str(_figure(figure, clip, clip.lidar_frames(), preds, gts))

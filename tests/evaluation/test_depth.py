@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sdjax.evaluation import compute_errors, crop_mask, evaluate_depth
+from sdjax.evaluation import compute_errors, crop_mask, evaluate_depth, row_prior
 from sdjax.evaluation.depth import resize_to
 
 
@@ -113,3 +113,45 @@ def test_range_statistics_count_the_floor_and_ceiling_and_compare_spreads():
     pred[1][:5] = 50.0
     r = range_statistics(pred, gt, (0.1, 100.0))
     assert r["at_floor"] == 0.75 and r["at_ceiling"] == 0.0
+
+
+def _ground_plane(shape=(60, 200), horizon=20, f=50.0, height=1.5):
+    """The depth of a flat road below the horizon row, 0 above it (no ground truth there)."""
+    rows = np.arange(shape[0], dtype=float)[:, None] + 0.5
+    depth = np.where(rows > horizon + 1, f * height / np.maximum(rows - horizon, 1e-9), 0.0)
+    return np.repeat(depth, shape[1], axis=1)
+
+
+def test_row_prior_of_a_ground_plane_is_the_ground_plane():
+    gt = _ground_plane()
+    prior = row_prior([gt, gt], gt.shape)
+    assert prior.shape == gt.shape and prior.dtype == np.float32
+    np.testing.assert_allclose(prior[gt > 0], gt[gt > 0], rtol=1e-6)
+    assert evaluate_depth([prior], [gt])["abs_rel"] == pytest.approx(0, abs=1e-6)
+    # Above the horizon nothing is measured: those rows hold the nearest measured row's depth.
+    top = np.flatnonzero(gt[:, 0] > 0)[0]
+    np.testing.assert_allclose(prior[:top], np.broadcast_to(prior[top], prior[:top].shape), rtol=1e-6)
+
+
+def test_row_prior_takes_each_rows_median_and_lines_up_other_heights():
+    gt = np.zeros((4, 5))
+    gt[1] = [1, 2, 3, 0, 90]  # 0: no ground truth; 90 m: beyond max_depth
+    gt[3] = [10, 10, 10, 10, 10]
+    prior = row_prior([gt], (4, 3))
+    np.testing.assert_allclose(prior[:, 0], [2, 2, 6, 10])  # row 2 between rows 1 and 3
+    assert (prior == prior[:, :1]).all()
+    # A map of twice the height lines up by the fraction of its height.
+    tall = np.repeat(gt, 2, axis=0)
+    np.testing.assert_allclose(row_prior([tall], (4, 3)), prior)
+    # Pooled over maps: the median of the values of both.
+    other = np.full((4, 5), 4.0)
+    assert row_prior([gt, other], (4, 1))[1, 0] == pytest.approx(np.median([1, 2, 3] + [4.0] * 5))
+
+
+def test_row_prior_refuses_what_it_cannot_use():
+    with pytest.raises(ValueError, match="no ground truth in"):
+        row_prior([np.zeros((4, 4))], (4, 4))
+    with pytest.raises(ValueError, match=r"gt_depths\[0\] must be a \[H, W\] depth map, got shape \(4,\)"):
+        row_prior([np.ones(4)], (4, 4))
+    with pytest.raises(ValueError, match="shape must be two positive sizes"):
+        row_prior([np.ones((4, 4))], (0, 4))

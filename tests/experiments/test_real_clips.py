@@ -69,9 +69,13 @@ def test_table_statistics_counts_and_protocol_tags(rc):
                  "b_pose": {"ate_5_mean": 0.02, "ate_3_mean": 0.01}}
     results = {"fit_a_scratch_s0": _result(0.1, 0.45, 0.03), "fit_a_scratch_s1": _result(0.2, 0.55, 0.01),
                "sim_s0": _result(0.5, 0.6, 0.05)}
-    text, rows = rc.table(results, baselines, CLIPS, [0, 1])
+    priors = {"own": {"a": {"abs_rel": 0.3, "a1": 0.6}, "b": {"abs_rel": 0.25, "a1": 0.7}},
+              "other": {"a": {"abs_rel": 0.35, "a1": 0.55}}}
+    text, rows = rc.table(results, baselines, CLIPS, [0, 1], row_priors=priors)
     lines = text.splitlines()
     assert lines[2].startswith("| constant depth / Mean Odom. (baselines) | - | 0.400 | 0.500 |")
+    assert lines[3] == "| row prior, the clip's own LiDAR (an oracle) | - | 0.300 | 0.250 | 0.600 | 0.700 | - | - |"
+    assert lines[4] == "| row prior, the other clip's LiDAR | - | 0.350 | - | 0.550 | - | - | - |"
     fit = next(line for line in lines if line.startswith("| fit to a, from scratch"))
     # Mean ± sample std over the two seeds, and the seeds better than the baseline.
     assert "| 0.150 ± 0.071, 2/2 (TTA) |" in fit and "| 0.500 ± 0.071, 1/2 (cross) |" in fit

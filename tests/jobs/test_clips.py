@@ -65,6 +65,11 @@ def test_scores_of_a_model_and_of_the_baselines(world, tmp_path):
     want = D.evaluate_depth([np.ones_like(g) for g in gts], gts, crop="garg", scaling="median")
     assert constant["abs_rel"] == pytest.approx(want["abs_rel"]) and 0.1 < constant["abs_rel"] < 1
     assert Path(constant["figure"]).is_file()
+    # The row prior of the clip's own LiDAR: the synthetic drive's road and facades vary
+    # with the row, so it beats the constant depth; scored as evaluate_depth scores it.
+    prior = C.row_prior(clip, gts, gts)
+    want = D.evaluate_depth([D.row_prior(gts, g.shape) for g in gts], gts, crop="garg", scaling="median")
+    assert prior["abs_rel"] == pytest.approx(want["abs_rel"]) and prior["abs_rel"] < constant["abs_rel"]
     model, params = build_model(MAP_FREE)
     r = C.score_depth(model, params, clip, gts, size=SIZE, figure=tmp_path / "model.png")
     assert r["images"] == 7 and np.isfinite(r["abs_rel"]) and Path(r["figure"]).is_file()
@@ -97,9 +102,15 @@ def test_the_real_clips(tmp_path):
     g = gts[0]
     bottom, middle = g[330:][g[330:] > 0], g[200:260][g[200:260] > 0]
     assert np.median(bottom) < np.median(middle)
-    for clip in (raw, odo):
-        constant = C.constant_depth(clip, C.ground_truth(clip, tmp_path / f"{clip.name}.npz"))
+    real = {clip.name: C.ground_truth(clip, tmp_path / f"{clip.name}.npz") for clip in (raw, odo)}
+    for clip, other in ((raw, odo), (odo, raw)):
+        constant = C.constant_depth(clip, real[clip.name])
         assert 0.25 < constant["abs_rel"] < 0.7
+        # Each row's LiDAR depth alone beats one depth everywhere, from the clip's own LiDAR
+        # (an oracle of such predictors) and from the other clip's.
+        own = C.row_prior(clip, real[clip.name], real[clip.name])
+        carried = C.row_prior(clip, real[clip.name], real[other.name])
+        assert own["abs_rel"] < 0.8 * constant["abs_rel"] and carried["abs_rel"] < 0.85 * constant["abs_rel"]
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason=f"no real KITTI clips at {REAL} (../shared is absent)")
