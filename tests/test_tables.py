@@ -114,6 +114,7 @@ RENDER = {
         ("kitti-motion-seeds-offaxis-1scale", "kitti_motion_seeds_offaxis1.json"),
         ("kitti-motion-seeds-offaxis-rs03", "kitti_motion_seeds_offaxis_rs03.json"),
         ("kitti-motion-seeds-offaxis-rs03-mean", "kitti_motion_seeds_offaxis_rs03_mean.json"),
+        ("kitti-motion-seeds-offaxis-rs03-mean-1900", "kitti_motion_seeds_offaxis_rs03_mean_1900.json"),
         ("seeds-offaxis", "seeds_offaxis.json"))},
     **{name: (lambda file=file: load_script("pose_pairs").markdown(_json(RESULTS / file))) for name, file in (
         ("pose-pairs-kitti", "pose_pairs_kitti.json"), ("pose-pairs-procedural", "pose_pairs_procedural.json"))},
